@@ -1,0 +1,73 @@
+"""The `g1talk` command line: one typer app, commands grouped by concern.
+
+Each concern keeps its commands in `agent/commands/<concern>.py` with a `register(app, bench)`
+function; this module only assembles them and turns user errors into one line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+import typer
+
+from control.errors import UserError
+
+# Concern modules under agent/commands, in the order their commands appear in --help.
+COMMAND_MODULES = (
+    "sim",
+    "doctor",
+)
+
+app = typer.Typer(
+    name="g1talk",
+    help="Make a simulated Unitree G1 talk with meaningful co-speech gestures.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+bench_app = typer.Typer(
+    help="Benchmarks: each prints a JSON object of metrics as its last stdout line (--json).",
+    no_args_is_help=True,
+)
+app.add_typer(bench_app, name="bench")
+
+for _name in COMMAND_MODULES:
+    importlib.import_module(f"agent.commands.{_name}").register(app, bench_app)
+
+
+def fail(message: str) -> typer.Exit:
+    """Print one clear error line to stderr and return the Exit(2) to raise."""
+    typer.echo(f"error: {message}", err=True)
+    return typer.Exit(2)
+
+
+def main() -> None:
+    # Nothing is ever fetched at run time (FACTS.md): keep the model hubs offline.
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+    try:
+        app(standalone_mode=False)
+    except UserError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        typer.echo("interrupted", err=True)
+        sys.exit(2)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        typer.echo("aborted", err=True)
+        sys.exit(2)
+    except Exception as exc:  # click usage errors carry their own exit code
+        import click
+
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            sys.exit(2)
+        raise
+
+
+if __name__ == "__main__":
+    main()

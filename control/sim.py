@@ -1,0 +1,173 @@
+"""Headless G1 simulation: 50 Hz control steps of 4 physics substeps, falls and instability.
+
+`G1Sim.step(ctrl)` takes the 29 actuator targets (rad, G1_JOINTS order) that the position
+servos of control.robot track; controllers (control.baseline, control.tracker) compute them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from control.joints import NUM_JOINTS, home_pose
+from control.robot import CONTROL_DECIMATION, RobotConfig, RobotIndex, load_model, robot_contacts
+from gesture.motion import quat_rotate
+
+FALL_HEIGHT = 0.55  # m, pelvis below this is a fall
+FALL_TILT_DEG = 45.0  # torso tilt from vertical beyond this is a fall
+_SOLE_RADIUS = 0.005  # the menagerie's foot spheres
+
+
+class SimulationUnstable(RuntimeError):
+    """The physics produced non-finite or exploding values; the sim stopped stepping."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    fall_height: float = FALL_HEIGHT
+    fall_tilt_deg: float = FALL_TILT_DEG
+
+
+@dataclass(frozen=True)
+class StepResult:
+    time: float
+    fell: bool
+    unstable: bool
+
+
+class G1Sim:
+    """One simulated G1 on a floor."""
+
+    def __init__(self, config: SimConfig = SimConfig(), model: mujoco.MjModel | None = None):
+        self.config = config
+        self.model = model if model is not None else load_model(config.robot)
+        self.data = mujoco.MjData(self.model)
+        self.index = RobotIndex.of(self.model)
+        self.decimation = CONTROL_DECIMATION
+        self.control_dt = self.model.opt.timestep * self.decimation
+        self._unstable = False
+        self._fell = False
+        self.reset()
+
+    # ------------------------------------------------------------------ reset and stepping
+    def reset(
+        self,
+        joint_pos: np.ndarray | None = None,
+        root_xy: tuple[float, float] = (0.0, 0.0),
+        root_quat: np.ndarray | None = None,
+    ) -> None:
+        """Put the robot at rest in `joint_pos` (default: home) with its soles on the floor."""
+        mujoco.mj_resetData(self.model, self.data)
+        q = home_pose() if joint_pos is None else np.asarray(joint_pos, dtype=np.float64)
+        self.data.qpos[:3] = [root_xy[0], root_xy[1], 1.0]
+        self.data.qpos[3:7] = [1.0, 0.0, 0.0, 0.0] if root_quat is None else root_quat
+        self.data.qpos[self.index.qpos_adr] = q
+        self.data.qpos[2] += self.floor_clearance_offset()
+        self.data.ctrl[self.index.actuator_ids] = q
+        mujoco.mj_forward(self.model, self.data)
+        self._unstable = False
+        self._fell = False
+
+    def floor_clearance_offset(self) -> float:
+        """Height change that puts the lowest sole sphere on z = 0 for the current qpos."""
+        mujoco.mj_kinematics(self.model, self.data)
+        feet = set(self.index.feet)
+        lowest = min(
+            self.data.geom_xpos[g][2]
+            for g in range(self.model.ngeom)
+            if self.model.geom_bodyid[g] in feet
+            and self.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
+        )
+        return -(lowest - _SOLE_RADIUS)
+
+    def step(self, ctrl: np.ndarray) -> StepResult:
+        """Apply actuator targets for one control period (decimation physics substeps)."""
+        if self._unstable:
+            raise SimulationUnstable("the simulation became unstable; reset() it before stepping")
+        ctrl = np.asarray(ctrl, dtype=np.float64)
+        if ctrl.shape != (NUM_JOINTS,) or not np.all(np.isfinite(ctrl)):
+            raise ValueError(f"ctrl must be 29 finite values, got shape {ctrl.shape}")
+        self.data.ctrl[self.index.actuator_ids] = ctrl
+        for _ in range(self.decimation):
+            mujoco.mj_step(self.model, self.data)
+        if not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))) or (
+            np.max(np.abs(self.data.qvel)) > 1e3
+        ):
+            self._unstable = True
+        elif not self._fell:
+            self._fell = self._check_fall()
+        return StepResult(time=self.data.time, fell=self._fell, unstable=self._unstable)
+
+    def _check_fall(self) -> bool:
+        if self.data.xpos[self.index.pelvis][2] < self.config.fall_height:
+            return True
+        return self.torso_tilt_deg() > self.config.fall_tilt_deg
+
+    # ------------------------------------------------------------------ state
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def fell(self) -> bool:
+        return self._fell
+
+    @property
+    def unstable(self) -> bool:
+        return self._unstable
+
+    @property
+    def joint_pos(self) -> np.ndarray:
+        return self.data.qpos[self.index.qpos_adr].copy()
+
+    @property
+    def joint_vel(self) -> np.ndarray:
+        return self.data.qvel[self.index.dof_adr].copy()
+
+    @property
+    def root_pos(self) -> np.ndarray:
+        return self.data.qpos[:3].copy()
+
+    @property
+    def root_quat(self) -> np.ndarray:
+        return self.data.qpos[3:7].copy()
+
+    @property
+    def root_lin_vel(self) -> np.ndarray:
+        """World-frame linear velocity of the pelvis."""
+        return self.data.qvel[:3].copy()
+
+    @property
+    def root_ang_vel_local(self) -> np.ndarray:
+        """Pelvis angular velocity in its own frame (what an IMU gyro reads)."""
+        return self.data.qvel[3:6].copy()
+
+    def projected_gravity(self) -> np.ndarray:
+        """Gravity direction in the pelvis frame (0, 0, -1 when upright)."""
+        q = self.root_quat
+        conj = q * np.array([1.0, -1.0, -1.0, -1.0])
+        return quat_rotate(conj, np.array([0.0, 0.0, -1.0]))
+
+    def torso_tilt_deg(self) -> float:
+        z_axis = self.data.xmat[self.index.torso].reshape(3, 3)[:, 2]
+        return float(np.degrees(np.arccos(np.clip(z_axis[2], -1.0, 1.0))))
+
+    def body_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (nbody,3) and wxyz orientations (nbody,4) of every body."""
+        return self.data.xpos.copy(), self.data.xquat.copy()
+
+    def contacts(self) -> list[tuple[str, str, float]]:
+        """Active robot-robot contacts (self-collisions)."""
+        return robot_contacts(self.model, self.data)
+
+    def apply_push(self, force_xyz: np.ndarray, body: int | None = None) -> None:
+        """Set an external force (N, world frame) on a body (default pelvis) until cleared."""
+        b = self.index.pelvis if body is None else body
+        self.data.xfrc_applied[:] = 0.0
+        self.data.xfrc_applied[b, :3] = force_xyz
+
+    def clear_push(self) -> None:
+        self.data.xfrc_applied[:] = 0.0
