@@ -95,11 +95,11 @@ class BaselineController:
         tau_full = d.qfrc_inverse.copy()
 
         # Feet in contact share the base wrench.
-        jac_feet, in_contact = [], []
+        jac_feet = []
         for body in sim.index.feet:
             mujoco.mj_jacBody(self.id_model, d, self._jacp, self._jacr, body)
-            jac_feet.append(np.vstack([self._jacp, self._jacr]).copy())
-            in_contact.append(self._foot_loaded(body))
+            jac_feet.append(np.vstack([self._jacp, self._jacr]))
+        in_contact = self._feet_loaded()
         if not any(in_contact):
             in_contact = [True, True]  # airborne: no good answer, keep the nominal split
         jac = np.vstack(jac_feet)  # (12, nv)
@@ -111,12 +111,11 @@ class BaselineController:
         tau = tau_full - jac.T @ f
         return tau[sim.index.dof_adr]
 
-    def _foot_loaded(self, body: int) -> bool:
+    def _feet_loaded(self) -> list[bool]:
+        """Which feet touch something (the floor) now."""
         m, d = self.sim.model, self.sim.data
-        for c in d.contact[: d.ncon]:
-            if m.geom_bodyid[c.geom1] == body or m.geom_bodyid[c.geom2] == body:
-                return True
-        return False
+        bodies = m.geom_bodyid[d.contact.geom[: d.ncon]]
+        return [bool(np.any(bodies == foot)) for foot in self.sim.index.feet]
 
     def targets(self, ref: ReferenceFrame) -> np.ndarray:
         """Servo targets (29,) for this control step."""

@@ -18,6 +18,11 @@ from gesture.motion import quat_rotate
 FALL_HEIGHT = 0.55  # m, pelvis below this is a fall
 FALL_TILT_DEG = 45.0  # torso tilt from vertical beyond this is a fall
 _SOLE_RADIUS = 0.005  # the menagerie's foot spheres
+_BAD_STATE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+)
 
 
 class SimulationUnstable(RuntimeError):
@@ -91,15 +96,23 @@ class G1Sim:
         if ctrl.shape != (NUM_JOINTS,) or not np.all(np.isfinite(ctrl)):
             raise ValueError(f"ctrl must be 29 finite values, got shape {ctrl.shape}")
         self.data.ctrl[self.index.actuator_ids] = ctrl
+        warnings_before = self._bad_state_warnings()
         for _ in range(self.decimation):
             mujoco.mj_step(self.model, self.data)
-        if not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))) or (
-            np.max(np.abs(self.data.qvel)) > 1e3
+        # MuJoCo resets the state itself on NaN/huge values and counts a warning: watch both.
+        if (
+            self._bad_state_warnings() > warnings_before
+            or not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel)))
+            or np.max(np.abs(self.data.qvel)) > 1e3
         ):
             self._unstable = True
         elif not self._fell:
             self._fell = self._check_fall()
         return StepResult(time=self.data.time, fell=self._fell, unstable=self._unstable)
+
+    def _bad_state_warnings(self) -> int:
+        w = self.data.warning
+        return sum(int(w[k].number) for k in _BAD_STATE_WARNINGS)
 
     def _check_fall(self) -> bool:
         if self.data.xpos[self.index.pelvis][2] < self.config.fall_height:

@@ -82,7 +82,7 @@ def quat_slerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------------------- the type
 
 
-@dataclass
+@dataclass(eq=False)
 class G1Motion:
     """A G1 reference motion sampled at `fps`.
 
@@ -152,6 +152,16 @@ class G1Motion:
                     f"[{lo[j]:.3f}, {hi[j]:.3f}]"
                 )
         return problems
+
+    def allclose(self, other: G1Motion, atol: float = 1e-9) -> bool:
+        """Same frame rate and frames, within atol."""
+        return (
+            self.fps == other.fps
+            and self.num_frames == other.num_frames
+            and np.allclose(self.root_pos, other.root_pos, atol=atol)
+            and np.allclose(self.root_quat, other.root_quat, atol=atol)
+            and np.allclose(self.joint_pos, other.joint_pos, atol=atol)
+        )
 
     # -- derived quantities
     @property
