@@ -17,6 +17,7 @@ from control.errors import UserError
 # Concern modules under agent/commands, in the order their commands appear in --help.
 COMMAND_MODULES = (
     "sim",
+    "speech",
     "doctor",
 )
 
