@@ -232,3 +232,24 @@ def test_speak_and_features_commands(voice: T.TTS, tmp_path: Path) -> None:
         assert list(z["word_text"]) == ["Hello", "there", "nice", "to", "meet", "you"]
     res = runner.invoke(app, ["speak", "🤖", "--mute"])
     assert isinstance(res.exception, UserError)
+
+
+def test_playback_without_device_reports_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    from agent import playback
+
+    # A missing PortAudio library shows up as a failing import: detected, not raised.
+    monkeypatch.setitem(sys.modules, "sounddevice", None)
+    device = playback.output_device.__wrapped__()
+    assert not device.available and "sounddevice unavailable" in device.name
+
+    monkeypatch.setattr(playback, "output_device", lambda: device)
+    monkeypatch.setattr(playback, "_reported", False)
+    messages: list[str] = []
+    first, second = playback.Player(report=messages.append), playback.Player(report=messages.append)
+    assert not first.playing and not first.play(np.zeros(100, np.float32), 22050)
+    second.play_all([(np.zeros(10, np.float32), 22050)])
+    assert len(messages) == 1 and "not played" in messages[0]
+    muted = playback.Player(mute=True, report=messages.append)
+    assert not muted.play(np.zeros(10, np.float32), 22050) and len(messages) == 1
