@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from control.joints import GainSet, gains
+from control.robot import RobotIndex
 from control.sim import G1Sim
 from gesture.motion import quat_conj, quat_mul, quat_to_rotvec
 
@@ -36,18 +37,128 @@ class ReferenceFrame:
     joint_acc: np.ndarray  # (29,)
     root_pos: np.ndarray  # (3,) world
     root_quat: np.ndarray  # (4,) wxyz
+    future_joint_pos: np.ndarray | None = None  # (n, 29) reference a few frames ahead
 
 
 @dataclass(frozen=True)
 class BaselineConfig:
-    base_kp_pos: float = 120.0  # 1/s^2, pelvis position spring (horizontal)
-    base_kd_pos: float = 22.0  # 1/s
-    base_kp_height: float = 80.0
-    base_kd_height: float = 18.0
-    base_kp_rot: float = 150.0  # 1/s^2, pelvis orientation spring
-    base_kd_rot: float = 25.0
+    # Soft virtual springs on the pelvis (1/s^2, 1/s): stiffer ones ask the feet for wrenches
+    # they cannot give on brisk gestures (measured on held-out gestures and G1 Moves).
+    base_kp_pos: float = 20.0
+    base_kd_pos: float = 8.0
+    base_kp_height: float = 20.0
+    base_kd_height: float = 8.0
+    base_kp_rot: float = 20.0
+    base_kd_rot: float = 8.0
     moment_weight: float = 30.0  # how much costlier a foot moment is than a foot force
+    max_joint_acc: float = 20.0  # rad/s^2 of reference acceleration fed forward
+    balance_com: bool = True  # spring the centre of mass (not the pelvis) over the soles
+    com_pelvis_blend: float = 0.0  # 0: pure CoM balance; 1: also pull the pelvis home
     feed_forward: bool = True
+
+
+class WholeBodyID:
+    """Steps 1-4 above for one robot state; shared by the controller and the batched trainer."""
+
+    def __init__(self, model: mujoco.MjModel, config: BaselineConfig = BaselineConfig()):
+        self.config = config
+        self.index = RobotIndex.of(model)
+        # The inverse-dynamics copy sees no contacts or constraints: feet wrenches are ours.
+        self.model = copy.copy(model)
+        self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+        self.data = mujoco.MjData(self.model)
+        nv = model.nv
+        self._jacp = np.zeros((3, nv))
+        self._jacr = np.zeros((3, nv))
+        self._jac = np.zeros((12, nv))
+        self._full_m = np.zeros((nv, nv))
+        feet = set(self.index.feet)
+        self._sole_geoms = np.array([g for g in range(model.ngeom)
+                                     if model.geom_bodyid[g] in feet
+                                     and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE])  # fmt: skip
+        w = np.array([1.0, 1.0, 1.0] + [config.moment_weight] * 3)
+        self._inv_weight = 1.0 / np.concatenate([w, w])
+
+    def torques(self, qpos: np.ndarray, qvel: np.ndarray, ref: ReferenceFrame,
+                feet_loaded: tuple[bool, bool]) -> np.ndarray:  # fmt: skip
+        """Joint torques (29,) that hold the measured pose up with the reference accelerations."""
+        return self.torques_batch(
+            qpos[None], qvel[None], ref.joint_acc[None], ref.root_pos[None],
+            ref.root_quat[None], np.array([feet_loaded], dtype=bool),
+        )[0]  # fmt: skip
+
+    def torques_batch(self, qpos: np.ndarray, qvel: np.ndarray, joint_acc: np.ndarray,
+                      ref_root_pos: np.ndarray, ref_root_quat: np.ndarray,
+                      feet_loaded: np.ndarray) -> np.ndarray:  # fmt: skip
+        """The same for B robots at once: (B,36), (B,35), (B,29), (B,3), (B,4), (B,2) -> (B,29).
+
+        Inverse dynamics is linear in the accelerations, so MuJoCo runs once per robot with
+        the joint accelerations only; the base acceleration's share (M[:, :6] a_base) and the
+        foot-wrench split are then done for all robots together in numpy.
+        """
+        cfg, d, m, idx = self.config, self.data, self.model, self.index
+        n, nv = len(qpos), m.nv
+        qfrc0 = np.empty((n, nv))
+        m_base = np.empty((n, nv, 6))
+        jac = np.empty((n, 12, nv))
+        com = np.empty((n, 3))
+        jac_com = np.empty((n, 3, nv))
+        support = np.empty((n, 3))
+        full_m = self._full_m
+        acc = np.clip(joint_acc, -cfg.max_joint_acc, cfg.max_joint_acc)
+        for i in range(n):
+            d.qpos[:] = qpos[i]
+            d.qvel[:] = qvel[i]
+            d.qacc[:] = 0.0
+            # Brisk references ask for accelerations the motors cannot give; feeding them
+            # forward in full makes the legs push the robot off the floor.
+            d.qacc[idx.dof_adr] = acc[i]
+            mujoco.mj_inverse(m, d)
+            qfrc0[i] = d.qfrc_inverse
+            mujoco.mj_fullM(m, d, full_m)
+            m_base[i] = full_m[:, :6]
+            for k, body in enumerate(idx.feet):
+                mujoco.mj_jacBody(m, d, self._jacp, self._jacr, body)
+                jac[i, 6 * k : 6 * k + 3] = self._jacp
+                jac[i, 6 * k + 3 : 6 * k + 6] = self._jacr
+            if cfg.balance_com:
+                com[i] = d.subtree_com[idx.pelvis]
+                mujoco.mj_jacSubtreeCom(m, d, self._jacp, idx.pelvis)
+                jac_com[i] = self._jacp
+                support[i] = d.geom_xpos[self._sole_geoms].mean(axis=0)
+        # Base acceleration: spring-damper toward the reference pelvis pose (world frame for
+        # position, pelvis frame for rotation, matching the free joint's dofs).
+        a_base = np.zeros((n, 6))
+        pos_err = ref_root_pos - qpos[:, :3]
+        if cfg.balance_com:
+            # Keep the whole-body centre of mass over the middle of the soles: the pelvis
+            # moves against the swing of the arms and waist instead of being held still.
+            com_vel = np.einsum("bij,bj->bi", jac_com, qvel)
+            target = support[:, :2] + cfg.com_pelvis_blend * pos_err[:, :2]
+            a_base[:, :2] = cfg.base_kp_pos * (target - com[:, :2]) - cfg.base_kd_pos * com_vel[:, :2]
+        else:
+            a_base[:, :2] = cfg.base_kp_pos * pos_err[:, :2] - cfg.base_kd_pos * qvel[:, :2]
+        a_base[:, 2] = cfg.base_kp_height * pos_err[:, 2] - cfg.base_kd_height * qvel[:, 2]
+        rot_err = quat_to_rotvec(quat_mul(quat_conj(qpos[:, 3:7]), ref_root_quat))
+        a_base[:, 3:] = cfg.base_kp_rot * rot_err - cfg.base_kd_rot * qvel[:, 3:6]
+        tau_full = qfrc0 + np.einsum("bij,bj->bi", m_base, a_base)
+        # Smallest (weighted) foot wrenches that supply the base wrench; unloaded feet get none.
+        loaded = np.where(feet_loaded.any(axis=1, keepdims=True), feet_loaded, True)
+        inv_w = self._inv_weight[None] * np.repeat(loaded.astype(float), 6, axis=1)  # (B,12)
+        a = np.transpose(jac[:, :, :6], (0, 2, 1))  # (B, 6, 12)
+        aw = a * inv_w[:, None, :]
+        gram = aw @ np.transpose(a, (0, 2, 1)) + 1e-9 * np.eye(6)
+        lam = np.linalg.solve(gram, tau_full[:, :6, None])  # (B, 6, 1)
+        f = inv_w * (np.transpose(a, (0, 2, 1)) @ lam)[:, :, 0]
+        tau = tau_full - np.einsum("bkj,bk->bj", jac, f)
+        return tau[:, idx.dof_adr]
+
+
+def feet_loaded(model: mujoco.MjModel, data: mujoco.MjData, feet: tuple[int, int]
+                ) -> tuple[bool, bool]:  # fmt: skip
+    """Which feet touch something (the floor) now."""
+    bodies = model.geom_bodyid[data.contact.geom[: data.ncon]]
+    return (bool(np.any(bodies == feet[0])), bool(np.any(bodies == feet[1])))
 
 
 class BaselineController:
@@ -61,68 +172,29 @@ class BaselineController:
         self.config = config
         g = gains(gain_set or sim.config.robot.gain_set)
         self.kp, self.kd = g.kp, g.kd
-        # The inverse-dynamics copy sees no contacts or constraints: feet wrenches are ours.
-        self.id_model = copy.copy(sim.model)
-        self.id_model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-        self.id_data = mujoco.MjData(self.id_model)
-        nv = sim.model.nv
-        self._jacp = np.zeros((3, nv))
-        self._jacr = np.zeros((3, nv))
-        w = np.array([1.0, 1.0, 1.0] + [config.moment_weight] * 3)
-        self._inv_weight = 1.0 / np.concatenate([w, w])
+        self.id = WholeBodyID(sim.model, config)
 
     def reset(self) -> None:
         """Nothing to forget between episodes: the controller is stateless."""
 
     def feed_forward(self, ref: ReferenceFrame) -> np.ndarray:
-        """Joint torques (29,) that hold the measured pose up with the reference accelerations."""
-        sim, cfg, d = self.sim, self.config, self.id_data
-        d.qpos[:] = sim.data.qpos
-        d.qvel[:] = sim.data.qvel
-        qacc = np.zeros(sim.model.nv)
-        qacc[sim.index.dof_adr] = ref.joint_acc
-        # Base spring-damper toward the reference pelvis pose (world frame for position,
-        # pelvis frame for rotation, matching the free joint's dofs).
-        pos_err = ref.root_pos - sim.data.qpos[:3]
-        vel = sim.data.qvel[:3]
-        qacc[0:2] = cfg.base_kp_pos * pos_err[:2] - cfg.base_kd_pos * vel[:2]
-        qacc[2] = cfg.base_kp_height * pos_err[2] - cfg.base_kd_height * vel[2]
-        q = sim.data.qpos[3:7]
-        rot_err_local = quat_to_rotvec(quat_mul(quat_conj(q), ref.root_quat))
-        qacc[3:6] = cfg.base_kp_rot * rot_err_local - cfg.base_kd_rot * sim.data.qvel[3:6]
-        d.qacc[:] = qacc
-        mujoco.mj_inverse(self.id_model, d)
-        tau_full = d.qfrc_inverse.copy()
-
-        # Feet in contact share the base wrench.
-        jac_feet = []
-        for body in sim.index.feet:
-            mujoco.mj_jacBody(self.id_model, d, self._jacp, self._jacr, body)
-            jac_feet.append(np.vstack([self._jacp, self._jacr]))
-        in_contact = self._feet_loaded()
-        if not any(in_contact):
-            in_contact = [True, True]  # airborne: no good answer, keep the nominal split
-        jac = np.vstack(jac_feet)  # (12, nv)
-        inv_w = self._inv_weight * np.repeat(np.array(in_contact, dtype=float), 6)
-        a = jac[:, :6].T  # (6, 12): how foot wrenches act on the base
-        b = tau_full[:6]
-        aw = a * inv_w
-        f = inv_w * (a.T @ np.linalg.solve(aw @ a.T + 1e-9 * np.eye(6), b))
-        tau = tau_full - jac.T @ f
-        return tau[sim.index.dof_adr]
-
-    def _feet_loaded(self) -> list[bool]:
-        """Which feet touch something (the floor) now."""
-        m, d = self.sim.model, self.sim.data
-        bodies = m.geom_bodyid[d.contact.geom[: d.ncon]]
-        return [bool(np.any(bodies == foot)) for foot in self.sim.index.feet]
+        sim = self.sim
+        loaded = feet_loaded(sim.model, sim.data, sim.index.feet)
+        return self.id.torques(sim.data.qpos, sim.data.qvel, ref, loaded)
 
     def targets(self, ref: ReferenceFrame) -> np.ndarray:
         """Servo targets (29,) for this control step."""
-        ctrl = ref.joint_pos + (self.kd / self.kp) * ref.joint_vel
-        if self.config.feed_forward:
-            ctrl = ctrl + self.feed_forward(ref) / self.kp
-        return ctrl
+        return servo_targets(ref, self.kp, self.kd,
+                             self.feed_forward(ref) if self.config.feed_forward else None)  # fmt: skip
+
+
+def servo_targets(ref: ReferenceFrame, kp: np.ndarray, kd: np.ndarray,
+                  tau_ff: np.ndarray | None) -> np.ndarray:  # fmt: skip
+    """ctrl = q_ref + (kd qd_ref + tau_ff) / kp: PD with a target velocity and a feed-forward."""
+    ctrl = ref.joint_pos + (kd / kp) * ref.joint_vel
+    if tau_ff is not None:
+        ctrl = ctrl + tau_ff / kp
+    return ctrl
 
 
 class PDController:
@@ -138,4 +210,4 @@ class PDController:
         """Stateless."""
 
     def targets(self, ref: ReferenceFrame) -> np.ndarray:
-        return ref.joint_pos + (self.kd / self.kp) * ref.joint_vel
+        return servo_targets(ref, self.kp, self.kd, None)

@@ -14,6 +14,9 @@ import numpy as np
 from control.baseline import BaselineController, PDController, ReferenceFrame
 from control.errors import UserError
 from control.sim import G1Sim
+
+# Reference frames ahead that the MotionTracker observes (kept here so rollouts need no torch).
+FUTURE_OFFSETS = (3, 8)
 from gesture.motion import G1Motion
 
 CONTROLLERS = ("baseline", "pd", "policy")
@@ -60,9 +63,10 @@ class MotionReference:
         k = min(max(k, 0), len(self) - 1)
         m = self.motion
         root = m.root_pos[k] if root_offset is None else m.root_pos[k] + root_offset
+        ahead = np.minimum(k + np.array(FUTURE_OFFSETS), len(self) - 1)
         return ReferenceFrame(
             joint_pos=m.joint_pos[k], joint_vel=self.joint_vel[k], joint_acc=self.joint_acc[k],
-            root_pos=root, root_quat=m.root_quat[k],
+            root_pos=root, root_quat=m.root_quat[k], future_joint_pos=m.joint_pos[ahead],
         )  # fmt: skip
 
     def qpos(self, k: int, root_offset: np.ndarray | None = None) -> np.ndarray:

@@ -1,0 +1,185 @@
+"""Reference clips for training and evaluating the MotionTracker.
+
+Sources, each optional except the procedural gestures:
+- random gestures: seeded minimum-jerk arm and waist motions (`random_gesture`),
+- the built-in gesture library (gesture.library, when present),
+- G1 Moves (../shared/data/g1-moves, CC BY 4.0): upper bodies on a standing robot (legs at home,
+  pelvis fixed) cut into windows,
+- any directory of G1Motion .npz files a user adds (e.g. retargeted BVH).
+The held-out split never enters training: whole G1 Moves files (every fifth, by name), random
+gestures from a separate seed range, and user clips by a stable hash of the file name.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from control.errors import UserError
+from control.joints import HOME_PELVIS_HEIGHT, LEG_JOINTS, home_pose
+from gesture.keyframes import Keyframe, animate
+from gesture.motion import REFERENCE_FPS, G1Motion
+
+G1_MOVES_ENV = "G1TALK_G1_MOVES"
+DEFAULT_G1_MOVES = Path(__file__).resolve().parents[2] / "shared" / "data" / "g1-moves"
+
+# Ranges (rad) random gestures draw from: a conversational gesture space, left arm given;
+# the right arm mirrors roll and yaw.
+_ARM_RANGES = {
+    "shoulder_pitch": (-1.9, 0.5),
+    "shoulder_roll": (-0.05, 1.1),
+    "shoulder_yaw": (-0.7, 0.9),
+    "elbow": (-0.4, 1.7),
+    "wrist_roll": (-1.0, 1.0),
+    "wrist_pitch": (-0.8, 0.8),
+    "wrist_yaw": (-0.8, 0.8),
+}
+_MIRRORED = ("shoulder_roll", "shoulder_yaw", "wrist_roll", "wrist_yaw")
+_WAIST_RANGES = {"waist_yaw": (-0.4, 0.4), "waist_roll": (-0.12, 0.12), "waist_pitch": (-0.1, 0.3)}
+
+
+@dataclass(frozen=True)
+class Clip:
+    name: str
+    motion: G1Motion  # 50 fps
+    source: str  # "random", "library", "g1-moves", "user"
+
+
+def random_gesture(seed: int, seconds: float = 10.0, tempo: float = 1.0) -> G1Motion:
+    """A seeded random gesture sequence on a standing robot: min-jerk arm and waist keyframes."""
+    rng = np.random.default_rng(seed)
+    frames = [Keyframe(0.0)]
+    t = 0.0
+    while t < seconds - 0.6:
+        t = min(seconds - 0.4, t + rng.uniform(0.5, 1.6) / tempo)
+        joints: dict[str, float] = {}
+        active = rng.choice(["left", "right", "both", "both"])
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            if active not in (side, "both"):
+                continue
+            for j, (lo, hi) in _ARM_RANGES.items():
+                v = rng.uniform(lo, hi)
+                joints[f"{side}_{j}"] = sign * v if j in _MIRRORED else v
+        for j, (lo, hi) in _WAIST_RANGES.items():
+            joints[j] = rng.uniform(lo, hi) * rng.uniform(0.0, 1.0)
+        frames.append(Keyframe(t, joints))
+    frames.append(Keyframe(seconds))
+    return animate(frames, name=f"random_{seed}")
+
+
+def upper_body(motion: G1Motion) -> G1Motion:
+    """The motion's waist and arms on a standing robot: legs at home, pelvis fixed upright."""
+    q = motion.joint_pos.copy()
+    legs = list(LEG_JOINTS)
+    q[:, legs] = home_pose()[legs]
+    n = motion.num_frames
+    root = np.tile([0.0, 0.0, HOME_PELVIS_HEIGHT], (n, 1))
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    return G1Motion(motion.fps, root, quat, q, source=motion.source)
+
+
+def blend_from_home(motion: G1Motion, seconds: float = 0.6) -> G1Motion:
+    """Prefix a minimum-jerk move from the home pose to the motion's first frame."""
+    from gesture.keyframes import minimum_jerk
+
+    n = max(2, int(round(seconds * motion.fps)))
+    s = minimum_jerk(np.linspace(0.0, 1.0, n))[:, None]
+    q = home_pose()[None] * (1 - s) + motion.joint_pos[0][None] * s
+    return G1Motion(
+        motion.fps,
+        np.concatenate([np.repeat(motion.root_pos[:1], n, 0), motion.root_pos]),
+        np.concatenate([np.repeat(motion.root_quat[:1], n, 0), motion.root_quat]),
+        np.concatenate([q, motion.joint_pos]),
+        source=motion.source,
+    )
+
+
+def windows(motion: G1Motion, seconds: float, name: str, source: str) -> list[Clip]:
+    """Cut a motion into consecutive windows of `seconds` (the tail kept if >= half a window)."""
+    n = int(round(seconds * motion.fps))
+    out = []
+    for i, start in enumerate(range(0, motion.num_frames, n)):
+        part = motion.slice(start, start + n + 1)
+        if part.num_frames >= n // 2:
+            out.append(Clip(f"{name}#{i}", blend_from_home(part), source))
+    return out
+
+
+def g1_moves_dir() -> Path | None:
+    env = os.environ.get(G1_MOVES_ENV)
+    path = Path(env) if env else DEFAULT_G1_MOVES
+    return path if path.is_dir() else None
+
+
+def _held_out_by_name(name: str, every: int = 5) -> bool:
+    return int(hashlib.sha1(name.encode()).hexdigest(), 16) % every == 0
+
+
+def g1_moves_clips(root: Path, held_out: bool, seconds: float = 10.0) -> list[Clip]:
+    """G1 Moves upper bodies in windows; every fifth file (sorted by name) is held out."""
+    from gesture.motion_csv import load_csv
+
+    files = sorted(root.glob("*/*.csv"))
+    clips = []
+    for i, f in enumerate(files):
+        if (i % 5 == 2) != held_out:
+            continue
+        m = upper_body(load_csv(f).resample(REFERENCE_FPS))
+        clips += windows(m, seconds, f"g1moves/{f.stem}", "g1-moves")
+    return clips
+
+
+def library_clips() -> list[Clip]:
+    import warnings
+
+    try:
+        from gesture.library import load_library
+
+        lib = load_library()
+    except (ImportError, UserError) as exc:
+        warnings.warn(f"tracker clips: no built-in gesture library ({exc})", stacklevel=2)
+        return []
+    return [Clip(f"library/{e.label}", e.clip.resample(REFERENCE_FPS), "library") for e in lib]
+
+
+def user_clips(directory: Path, held_out: bool) -> list[Clip]:
+    clips = []
+    for f in sorted(Path(directory).glob("**/*.npz")):
+        if _held_out_by_name(f.name) == held_out:
+            m = G1Motion.load(f).resample(REFERENCE_FPS)
+            clips.append(Clip(f"user/{f.stem}", m, "user"))
+    return clips
+
+
+def training_clips(n_random: int = 200, g1_moves: Path | None = None,
+                   extra_dirs: tuple[Path, ...] = ()) -> list[Clip]:  # fmt: skip
+    """Everything the tracker trains on."""
+    clips = [Clip(f"random/{s}", random_gesture(s, tempo=0.7 + 0.6 * (s % 5) / 4), "random")
+             for s in range(n_random)]  # fmt: skip
+    clips += library_clips()
+    root = g1_moves if g1_moves is not None else g1_moves_dir()
+    if root is not None:
+        clips += g1_moves_clips(root, held_out=False)
+    for d in extra_dirs:
+        clips += user_clips(d, held_out=False)
+    return clips
+
+
+HELD_OUT_SEED0 = 100_000
+
+
+def held_out_clips(n_random: int = 30, g1_moves: Path | None = None,
+                   extra_dirs: tuple[Path, ...] = ()) -> list[Clip]:  # fmt: skip
+    """Clips the tracker never trains on, for the benchmark."""
+    clips = [Clip(f"random/{s}", random_gesture(s, tempo=0.7 + 0.6 * (s % 5) / 4), "random")
+             for s in range(HELD_OUT_SEED0, HELD_OUT_SEED0 + n_random)]  # fmt: skip
+    root = g1_moves if g1_moves is not None else g1_moves_dir()
+    if root is not None:
+        clips += g1_moves_clips(root, held_out=True)
+    for d in extra_dirs:
+        clips += user_clips(d, held_out=True)
+    return clips

@@ -1,0 +1,290 @@
+"""PPO for the MotionTracker over the batched tracking environments (control.envs).
+
+A compact PPO: clipped surrogate, GAE, KL-adaptive learning rate, value bootstrapping on
+timeouts, asymmetric observations (the critic sees the noise-free observation). A tracking-
+reward curriculum sharpens the arm and waist kernels once balance is learned (FACTS.md: loose
+kernels first, sharp ones after). Checkpoints (safetensors weights + JSON state) and a JSONL
+log are written at least every `checkpoint_minutes`; training resumes from them.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from control.clips import training_clips
+from control.envs import Randomization, RewardConfig, TrackingEnvs
+from control.tracker import ActorCritic, PolicyConfig, load_checkpoint, save_checkpoint
+
+
+@dataclass
+class TrainConfig:
+    num_envs: int = 256
+    steps_per_iter: int = 24
+    total_samples: int = 20_000_000
+    epochs: int = 4
+    minibatches: int = 4
+    gamma: float = 0.99
+    lam: float = 0.95
+    clip: float = 0.2
+    lr: float = 3e-4
+    lr_min: float = 1e-5
+    lr_max: float = 1e-3
+    kl_target: float = 0.01
+    entropy: float = 0.002
+    value_coef: float = 1.0
+    max_grad_norm: float = 1.0
+    seed: int = 0
+    threads: int = 2
+    n_random_clips: int = 200
+    sharpen_after_samples: int = 3_000_000  # switch to sharp tracking kernels from here
+    sharp_arm_sigma: float = 0.02
+    sharp_waist_sigma: float = 0.003
+    checkpoint_minutes: float = 5.0
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+
+
+class Trainer:
+    def __init__(self, config: TrainConfig, out: Path, clips=None,
+                 randomization: Randomization | None = None, log=print):  # fmt: skip
+        self.cfg = config
+        self.out = Path(out)
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        self.log = log
+        torch.manual_seed(config.seed)
+        torch.set_num_threads(config.threads)
+        clips = clips if clips is not None else training_clips(config.n_random_clips)
+        self.envs = TrackingEnvs(clips, num_envs=config.num_envs, seed=config.seed,
+                                 nthread=config.threads, randomization=randomization,
+                                 reward=RewardConfig())  # fmt: skip
+        self.model = ActorCritic(config.policy)
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=config.lr)
+        self.lr = config.lr
+        self.iteration = 0
+        self.samples = 0
+        self.history: list[dict] = []
+        self._last_ckpt = time.time()
+        if self.checkpoint_path.is_file():
+            self._resume()
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out
+
+    @property
+    def state_path(self) -> Path:
+        return self.out.with_suffix(".state.pt")
+
+    @property
+    def log_path(self) -> Path:
+        return self.out.with_suffix(".log.jsonl")
+
+    # ------------------------------------------------------------------ persistence
+    def _resume(self) -> None:
+        model, meta = load_checkpoint(self.checkpoint_path)
+        self.model.load_state_dict(model.state_dict())
+        if self.state_path.is_file():
+            st = torch.load(self.state_path, weights_only=True)
+            self.opt.load_state_dict(st["optimizer"])
+            fail = st["clip_fail"].numpy()
+            if fail.shape == self.envs.clip_fail.shape:  # the clip set may have grown
+                self.envs.clip_fail[:] = fail
+        self.iteration = int(meta.get("iteration", 0))
+        self.samples = int(meta.get("samples", 0))
+        self.lr = float(meta.get("lr", self.cfg.lr))
+        if self.log_path.is_file():
+            self.history = [json.loads(line) for line in self.log_path.read_text().splitlines()]
+        self.log(f"resumed from {self.checkpoint_path}: iteration {self.iteration}, "
+                 f"{self.samples / 1e6:.2f} M samples")  # fmt: skip
+
+    def save(self) -> None:
+        extra = {
+            "iteration": self.iteration,
+            "samples": self.samples,
+            "lr": self.lr,
+            "train_config": {k: v for k, v in asdict(self.cfg).items() if k != "policy"},
+            "clips": len(self.envs.bank.names),
+            "clip_sources": "random gestures, built-in library, G1 Moves upper bodies "
+                            "(CC BY 4.0, converted), user clips",
+        }
+        save_checkpoint(self.model, self.checkpoint_path, extra)
+        torch.save({"optimizer": self.opt.state_dict(),
+                    "clip_fail": torch.from_numpy(self.envs.clip_fail.copy())},
+                   self.state_path)  # fmt: skip
+        self._last_ckpt = time.time()
+
+    # ------------------------------------------------------------------ training
+    def _curriculum(self) -> None:
+        r = self.envs.reward_cfg
+        if self.samples >= self.cfg.sharpen_after_samples:
+            r.arm_sigma, r.waist_sigma = self.cfg.sharp_arm_sigma, self.cfg.sharp_waist_sigma
+
+    def collect(self):
+        cfg, envs, model = self.cfg, self.envs, self.model
+        T, B = cfg.steps_per_iter, cfg.num_envs
+        obs_a = np.zeros((T, B, envs.observe(False).shape[1]), np.float32)
+        obs_c = np.zeros_like(obs_a)
+        acts = np.zeros((T, B, 29), np.float32)
+        logp = np.zeros((T, B), np.float32)
+        vals = np.zeros((T + 1, B), np.float32)
+        rews = np.zeros((T, B), np.float32)
+        dones = np.zeros((T, B), np.float32)
+        stats = {"falls": 0, "episodes": 0, "returns": []}
+        clean = envs.observe(noisy=False)
+        noisy = envs.observe(noisy=True)
+        for t in range(T):
+            with torch.no_grad():
+                oa = torch.from_numpy(noisy)
+                oc = torch.from_numpy(clean)
+                model.normalizer.update(oc)
+                dist = model.distribution(oa)
+                a = dist.sample()
+                logp[t] = dist.log_prob(a).sum(-1).numpy()
+                vals[t] = model.value(oc).numpy()
+            obs_a[t], obs_c[t], acts[t] = noisy, clean, a.numpy()
+            reward, done, timeout, info, ended = envs.step(a.numpy().astype(np.float64))
+            clean_next = envs.observe(noisy=False)
+            if timeout.any():
+                # Bootstrap the value of a cut-off episode instead of treating it as a failure.
+                with torch.no_grad():
+                    v_next = model.value(torch.from_numpy(clean_next[timeout])).numpy()
+                reward = reward.copy()
+                reward[timeout] += cfg.gamma * v_next
+            rews[t] = reward
+            dones[t] = (done | timeout).astype(np.float32)
+            stats["falls"] += int(done.sum())
+            stats["episodes"] += len(ended)
+            stats["returns"] += info["episode_return"][ended].tolist()
+            envs.reset(ended)
+            clean = envs.observe(noisy=False)
+            noisy = envs.observe(noisy=True)
+        with torch.no_grad():
+            vals[T] = model.value(torch.from_numpy(clean)).numpy()
+        adv = np.zeros((T, B), np.float32)
+        last = np.zeros(B, np.float32)
+        for t in reversed(range(T)):
+            nonterminal = 1.0 - dones[t]
+            delta = rews[t] + cfg.gamma * vals[t + 1] * nonterminal - vals[t]
+            last = delta + cfg.gamma * cfg.lam * nonterminal * last
+            adv[t] = last
+        ret = adv + vals[:T]
+        flat = lambda x: torch.from_numpy(x.reshape(T * B, *x.shape[2:]))  # noqa: E731
+        batch = {"obs_a": flat(obs_a), "obs_c": flat(obs_c), "acts": flat(acts),
+                 "logp": flat(logp), "adv": flat(adv), "ret": flat(ret)}  # fmt: skip
+        stats["reward_mean"] = float(rews.mean())
+        return batch, stats
+
+    def update(self, batch) -> dict:
+        cfg, model = self.cfg, self.model
+        n = batch["obs_a"].shape[0]
+        adv = batch["adv"]
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        mb = n // cfg.minibatches
+        kls, pls, vls = [], [], []
+        for _ in range(cfg.epochs):
+            perm = torch.randperm(n)
+            for k in range(cfg.minibatches):
+                idx = perm[k * mb : (k + 1) * mb]
+                dist = model.distribution(batch["obs_a"][idx])
+                logp = dist.log_prob(batch["acts"][idx]).sum(-1)
+                ratio = torch.exp(logp - batch["logp"][idx])
+                a = adv[idx]
+                pg = -torch.min(ratio * a, torch.clamp(ratio, 1 - cfg.clip, 1 + cfg.clip) * a)
+                v = model.value(batch["obs_c"][idx])
+                vl = (v - batch["ret"][idx]).pow(2).mean()
+                loss = pg.mean() + cfg.value_coef * vl - cfg.entropy * dist.entropy().sum(-1).mean()
+                self.opt.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
+                self.opt.step()
+                with torch.no_grad():
+                    kl = (batch["logp"][idx] - logp).mean().item()
+                kls.append(kl)
+                pls.append(pg.mean().item())
+                vls.append(vl.item())
+            # KL-adaptive step size, as in rsl_rl.
+            kl_mean = float(np.mean(kls[-cfg.minibatches:]))
+            if kl_mean > 2 * cfg.kl_target:
+                self.lr = max(cfg.lr_min, self.lr / 1.5)
+            elif kl_mean < 0.5 * cfg.kl_target:
+                self.lr = min(cfg.lr_max, self.lr * 1.5)
+            for g in self.opt.param_groups:
+                g["lr"] = self.lr
+        return {"kl": float(np.mean(kls)), "policy_loss": float(np.mean(pls)),
+                "value_loss": float(np.mean(vls))}  # fmt: skip
+
+    def train(self, progress=None) -> None:
+        cfg = self.cfg
+        per_iter = cfg.num_envs * cfg.steps_per_iter
+        with self.log_path.open("a") as logf:
+            while self.samples < cfg.total_samples:
+                t0 = time.time()
+                self._curriculum()
+                batch, stats = self.collect()
+                t_collect = time.time() - t0
+                upd = self.update(batch)
+                self.iteration += 1
+                self.samples += per_iter
+                dt = time.time() - t0
+                rec = {
+                    "iteration": self.iteration,
+                    "samples": self.samples,
+                    "time": time.time(),
+                    "samples_per_s": per_iter / dt,
+                    "collect_s": t_collect,
+                    "update_s": dt - t_collect,
+                    "reward_mean": stats["reward_mean"],
+                    "episodes": stats["episodes"],
+                    "fall_frac": stats["falls"] / max(1, stats["episodes"]),
+                    "return_mean": float(np.mean(stats["returns"])) if stats["returns"] else None,
+                    "lr": self.lr,
+                    "action_std": float(torch.exp(self.model.log_std).mean()),
+                    "arm_sigma": self.envs.reward_cfg.arm_sigma,
+                    **upd,
+                }
+                self.history.append(rec)
+                logf.write(json.dumps(rec) + "\n")
+                logf.flush()
+                if progress is not None:
+                    progress(rec)
+                if time.time() - self._last_ckpt > 60 * cfg.checkpoint_minutes:
+                    self.save()
+                    self.plot()
+        self.save()
+        self.plot()
+
+    def plot(self) -> Path | None:
+        return plot_training_log(self.log_path, self.out.with_suffix(".png"))
+
+
+def plot_training_log(log_path: Path, out: Path) -> Path | None:
+    """Reward, fall fraction and speed against samples, from a training log."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(line) for line in Path(log_path).read_text().splitlines() if line]
+    if not rows:
+        return None
+    s = np.array([r["samples"] for r in rows]) / 1e6
+    fig, ax = plt.subplots(1, 3, figsize=(14, 3.6))
+    ax[0].plot(s, [r["reward_mean"] for r in rows])
+    ax[0].set_title("mean step reward")
+    ax[1].plot(s, [r["fall_frac"] for r in rows])
+    ax[1].set_title("episodes ending in a fall")
+    ax[1].set_ylim(0, 1)
+    ax[2].plot(s, [r["samples_per_s"] for r in rows])
+    ax[2].set_title("samples / s")
+    for a in ax:
+        a.set_xlabel("samples (M)")
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
