@@ -18,6 +18,7 @@ from control.errors import UserError
 COMMAND_MODULES = (
     "sim",
     "speech",
+    "tracker",
     "doctor",
 )
 
@@ -33,6 +34,9 @@ bench_app = typer.Typer(
     no_args_is_help=True,
 )
 app.add_typer(bench_app, name="bench")
+train_app = typer.Typer(help="Train the project's models (resumable, logged, plotted).",
+                        no_args_is_help=True)  # fmt: skip
+app.add_typer(train_app, name="train")
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"agent.commands.{_name}").register(app, bench_app)

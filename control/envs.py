@@ -58,6 +58,29 @@ class Randomization:
                    kd=(1.0, 1.0), latency_substeps=(0, 0), push_prob=0.0, obs_noise=0.0)  # fmt: skip
 
 
+def sole_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Geom ids of the sole contact spheres of both feet."""
+    feet = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f) for f in FOOT_BODIES}
+    return np.array([g for g in range(model.ngeom) if model.geom_bodyid[g] in feet
+                     and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE])  # fmt: skip
+
+
+def randomize_model(model: mujoco.MjModel, nominal: mujoco.MjModel, rng: np.random.Generator,
+                    rand: Randomization) -> None:  # fmt: skip
+    """Resample `model`'s physical parameters around `nominal`'s (same structure)."""
+    torso = mujoco.mj_name2id(nominal, mujoco.mjtObj.mjOBJ_BODY, "torso_link")
+    model.body_mass[:] = nominal.body_mass * rng.uniform(*rand.mass, size=nominal.nbody)
+    model.body_ipos[:] = nominal.body_ipos
+    model.body_ipos[torso] += rng.uniform(-rand.torso_com_m, rand.torso_com_m, 3)
+    model.geom_friction[:] = nominal.geom_friction
+    model.geom_friction[sole_geoms(nominal), 0] = FOOT_FRICTION * rng.uniform(*rand.friction)
+    kp = nominal.actuator_gainprm[:, 0] * rng.uniform(*rand.kp, size=nominal.nu)
+    kd = -nominal.actuator_biasprm[:, 2] * rng.uniform(*rand.kd, size=nominal.nu)
+    model.actuator_gainprm[:, 0] = kp
+    model.actuator_biasprm[:, 1] = -kp
+    model.actuator_biasprm[:, 2] = -kd
+
+
 @dataclass
 class RewardConfig:
     arm_sigma: float = 0.3  # mean squared joint error (rad^2) scale; sharpened during training
@@ -182,7 +205,8 @@ class TrackingEnvs:
 
     def __init__(self, clips: list[Clip], num_envs: int = 256, seed: int = 0, nthread: int = 2,
                  randomization: Randomization | None = None, reward: RewardConfig | None = None,
-                 episode_s: float = 10.0, gain_set: GainSet = GainSet.ANY2TRACK):  # fmt: skip
+                 episode_s: float = 10.0, gain_set: GainSet = GainSet.ANY2TRACK,
+                 model_pool: int = 32):  # fmt: skip
         self.rng = np.random.default_rng(seed)
         self.B = num_envs
         self.rand = randomization if randomization is not None else Randomization()
@@ -191,7 +215,10 @@ class TrackingEnvs:
         self.index = RobotIndex.of(self.nominal)
         self.control_dt = self.nominal.opt.timestep * CONTROL_DECIMATION
         self.bank = ClipBank.build(clips, self.nominal, self.control_dt)
-        self.models = [copy.copy(self.nominal) for _ in range(num_envs)]
+        # Randomised physics lives in a pool of model copies shared by the envs (each copy
+        # holds the collision meshes, so one per env would cost gigabytes).
+        self.model_pool = [copy.copy(self.nominal) for _ in range(min(num_envs, model_pool))]
+        self.models = [self.model_pool[i % len(self.model_pool)] for i in range(num_envs)]
         self.datas = [mujoco.MjData(self.nominal) for _ in range(nthread)]
         self._runner = mj_rollout.Rollout(nthread=nthread)
         self.id = WholeBodyID(self.nominal, BaselineConfig())
@@ -221,6 +248,8 @@ class TrackingEnvs:
             episode_return=np.zeros(num_envs),
         )  # fmt: skip
         self._obs_noise = self._noise_vector()
+        for m in self.model_pool:
+            randomize_model(m, self.nominal, self.rng, self.rand)
         # Sensor addresses (the menagerie's IMU sensors come first).
         self._adr_pos = self._sensor_adr(f"pos_{KEY_BODIES[0]}")
         self._adr_quat = self._sensor_adr("quat_torso")
@@ -229,28 +258,12 @@ class TrackingEnvs:
 
     # ------------------------------------------------------------------ randomization
     def _nominal_arrays(self) -> None:
-        m = self.nominal
-        self._mass0 = m.body_mass.copy()
-        self._ipos0 = m.body_ipos.copy()
-        self._friction0 = m.geom_friction.copy()
-        self._gain0 = m.actuator_gainprm.copy()
-        self._bias0 = m.actuator_biasprm.copy()
-        feet = {self.index.feet[0], self.index.feet[1]}
-        self._sole_geoms = np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] in feet
-                                     and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE])  # fmt: skip
+        self._sole_geoms = sole_geoms(self.nominal)
 
     def _randomize(self, i: int) -> None:
-        r, rng, m = self.rand, self.rng, self.models[i]
-        m.body_mass[:] = self._mass0 * rng.uniform(*r.mass, size=len(self._mass0))
-        m.body_ipos[:] = self._ipos0
-        m.body_ipos[self.index.torso] += rng.uniform(-r.torso_com_m, r.torso_com_m, 3)
-        m.geom_friction[:] = self._friction0
-        m.geom_friction[self._sole_geoms, 0] = FOOT_FRICTION * rng.uniform(*r.friction)
-        kp = self._gain0[:, 0] * rng.uniform(*r.kp, size=m.nu)
-        kd = -self._bias0[:, 2] * rng.uniform(*r.kd, size=m.nu)
-        m.actuator_gainprm[:, 0] = kp
-        m.actuator_biasprm[:, 1] = -kp
-        m.actuator_biasprm[:, 2] = -kd
+        """New physics for env i's pool model (the envs sharing it change too, mid-episode,
+        which is one more disturbance to be robust to)."""
+        randomize_model(self.models[i], self.nominal, self.rng, self.rand)
 
     def _noise_vector(self) -> np.ndarray:
         """Per-dimension std of observation noise, in the layout of control.tracker.observe."""
@@ -272,7 +285,9 @@ class TrackingEnvs:
         bank, s, rng = self.bank, self.s, self.rng
         clips = self.sample_clips(len(envs))
         for i, c in zip(envs, clips):
-            self._randomize(i)
+            # Each pool model is shared by B/pool envs: resample it about once per episode.
+            if rng.random() < len(self.model_pool) / self.B:
+                self._randomize(i)
             length = bank.length[c]
             start = int(rng.integers(0, max(1, length - 50)))
             s.clip[i] = c

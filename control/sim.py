@@ -55,6 +55,7 @@ class G1Sim:
         self.control_dt = self.model.opt.timestep * self.decimation
         self._unstable = False
         self._fell = False
+        self.latency_substeps = 0  # physics substeps before new targets take effect
         self.reset()
 
     # ------------------------------------------------------------------ reset and stepping
@@ -95,9 +96,10 @@ class G1Sim:
         ctrl = np.asarray(ctrl, dtype=np.float64)
         if ctrl.shape != (NUM_JOINTS,) or not np.all(np.isfinite(ctrl)):
             raise ValueError(f"ctrl must be 29 finite values, got shape {ctrl.shape}")
-        self.data.ctrl[self.index.actuator_ids] = ctrl
         warnings_before = self._bad_state_warnings()
-        for _ in range(self.decimation):
+        for k in range(self.decimation):
+            if k == self.latency_substeps:  # actuation delay: the new targets arrive late
+                self.data.ctrl[self.index.actuator_ids] = ctrl
             mujoco.mj_step(self.model, self.data)
         # MuJoCo resets the state itself on NaN/huge values and counts a warning: watch both.
         if (

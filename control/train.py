@@ -51,17 +51,22 @@ class TrainConfig:
 
 class Trainer:
     def __init__(self, config: TrainConfig, out: Path, clips=None,
-                 randomization: Randomization | None = None, log=print):  # fmt: skip
+                 randomization: Randomization | None = None, log=print,
+                 envs: TrackingEnvs | None = None):  # fmt: skip
         self.cfg = config
         self.out = Path(out)
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.log = log
         torch.manual_seed(config.seed)
-        torch.set_num_threads(config.threads)
-        clips = clips if clips is not None else training_clips(config.n_random_clips)
-        self.envs = TrackingEnvs(clips, num_envs=config.num_envs, seed=config.seed,
-                                 nthread=config.threads, randomization=randomization,
-                                 reward=RewardConfig())  # fmt: skip
+        # One torch thread: the network is small and a second thread fighting the physics
+        # threads made updates 5x slower here.
+        torch.set_num_threads(1)
+        if envs is None:
+            clips = clips if clips is not None else training_clips(config.n_random_clips)
+            envs = TrackingEnvs(clips, num_envs=config.num_envs, seed=config.seed,
+                                nthread=config.threads, randomization=randomization,
+                                reward=RewardConfig())  # fmt: skip
+        self.envs = envs
         self.model = ActorCritic(config.policy)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.lr = config.lr
@@ -129,7 +134,7 @@ class Trainer:
         T, B = cfg.steps_per_iter, cfg.num_envs
         obs_a = np.zeros((T, B, envs.observe(False).shape[1]), np.float32)
         obs_c = np.zeros_like(obs_a)
-        acts = np.zeros((T, B, 29), np.float32)
+        acts = np.zeros((T, B, cfg.policy.action_dim), np.float32)
         logp = np.zeros((T, B), np.float32)
         vals = np.zeros((T + 1, B), np.float32)
         rews = np.zeros((T, B), np.float32)
@@ -243,7 +248,7 @@ class Trainer:
                     "fall_frac": stats["falls"] / max(1, stats["episodes"]),
                     "return_mean": float(np.mean(stats["returns"])) if stats["returns"] else None,
                     "lr": self.lr,
-                    "action_std": float(torch.exp(self.model.log_std).mean()),
+                    "action_std": float(torch.exp(self.model.log_std.detach()).mean()),
                     "arm_sigma": self.envs.reward_cfg.arm_sigma,
                     **upd,
                 }

@@ -1,0 +1,270 @@
+"""Commands of the MotionTracker concern: train, track, benchmark, and CSV motion import."""
+
+from __future__ import annotations
+
+import json
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from control.errors import UserError
+from control.joints import G1_JOINTS
+
+console = Console(stderr=True)
+motion_app = typer.Typer(help="Motion file utilities.", no_args_is_help=True)
+
+# The paper's Table 2 (simulation tracking RMSE, rad), in G1_JOINTS order.
+PAPER_TABLE2 = (
+    0.0504, 0.0127, 0.0394, 0.0644, 0.0594, 0.0760,
+    0.0532, 0.0064, 0.0975, 0.0879, 0.0297, 0.0508,
+    0.0465, 0.0101, 0.0486,
+    0.0508, 0.0226, 0.0445, 0.0612, 0.0864, 0.0443, 0.0841,
+    0.0352, 0.0382, 0.0569, 0.0367, 0.0910, 0.0532, 0.0765,
+)  # fmt: skip
+
+
+def train_tracker(
+    out: Path = typer.Option(Path("runs/tracker/tracker.safetensors"), "-o", "--out",
+                             help="Checkpoint to write (resumes if it exists)."),  # fmt: skip
+    samples: float = typer.Option(20e6, help="Total environment samples to train for."),
+    envs: int = typer.Option(256, help="Parallel environments."),
+    random_clips: int = typer.Option(200, help="Procedural random gestures to train on."),
+    g1_moves: Path | None = typer.Option(None, help="G1 Moves directory (default: ../shared)."),
+    clips: list[Path] = typer.Option([], "--clips", help="Extra dirs of G1Motion .npz clips."),
+    threads: int = typer.Option(2, help="Threads for physics and PPO."),
+) -> None:
+    """Train the MotionTracker with PPO (background-friendly: checkpoints every 5 minutes)."""
+    from control.clips import training_clips
+    from control.train import TrainConfig, Trainer
+
+    cfg = TrainConfig(num_envs=envs, total_samples=int(samples), n_random_clips=random_clips,
+                      threads=threads)  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        clip_set = training_clips(random_clips, g1_moves, tuple(clips))
+    console.print(f"training on {len(clip_set)} clips -> {out}")
+    trainer = Trainer(cfg, out, clips=clip_set, log=console.print)
+    with Progress(TextColumn("[bold]PPO"), BarColumn(), TextColumn("{task.completed:.2f}/"
+                  "{task.total:.1f} M samples"), TextColumn("{task.fields[info]}"),
+                  TimeRemainingColumn(), console=console) as bar:  # fmt: skip
+        task = bar.add_task("ppo", total=cfg.total_samples / 1e6,
+                            completed=trainer.samples / 1e6, info="")  # fmt: skip
+
+        def progress(rec: dict) -> None:
+            bar.update(task, completed=rec["samples"] / 1e6,
+                       info=f"reward {rec['reward_mean']:.3f} falls {rec['fall_frac']:.2f} "
+                       f"{rec['samples_per_s']:.0f}/s")  # fmt: skip
+
+        trainer.train(progress=progress)
+    console.print(f"done: {out} (log {trainer.log_path}, curve {out.with_suffix('.png')})")
+
+
+def track(
+    motion: Path = typer.Argument(..., help="G1Motion .npz to execute."),
+    out: Path = typer.Option(Path("track.rrd"), "-o", "--out", help="Recording to write."),
+    controller: str = typer.Option("policy", help="policy, baseline or pd."),
+    push: float = typer.Option(0.0, help="Lateral push (N) on the pelvis for 0.2 s mid-clip."),
+    checkpoint: Path | None = typer.Option(None, help="Tracker checkpoint (default: shipped)."),
+) -> None:
+    """Execute a motion with the MotionTracker (or a baseline) and record it."""
+    from agent.replay import ReplayOptions, replay_to_recording
+    from control.rollout import Push
+    from gesture.motion import G1Motion
+
+    m = G1Motion.load(motion)
+    p = Push(np.array([0.0, push, 0.0]), start=m.duration / 2) if push else None
+    opts = ReplayOptions(controller=controller, push=p, checkpoint=checkpoint)
+    with console.status(f"tracking {m.duration:.1f} s with the {controller} controller"):
+        result = replay_to_recording(m, out, opts)
+    state = f"[red]fell[/] at {result.fall_time:.2f} s" if result.fell else "[green]stayed up[/]"
+    rmse = result.joint_rmse
+    console.print(f"{motion.name}: robot {state}; joint RMSE mean {rmse.mean():.4f} rad, arms "
+                  f"{rmse[15:].mean():.4f} -> {out}")  # fmt: skip
+
+
+def import_csv(
+    csv: Path = typer.Argument(..., help="CSV: root xyz, root quat xyzw, 29 joints per row."),
+    out: Path = typer.Option(..., "-o", "--out", help="G1Motion .npz to write."),
+    fps: float = typer.Option(60.0, help="Frame rate of the CSV (G1 Moves: 60)."),
+    resample: float = typer.Option(50.0, help="Frame rate to store (0 keeps the source rate)."),
+) -> None:
+    """Read a G1 Moves / GMR / BeyondMimic CSV motion into G1Motion .npz."""
+    from gesture.motion_csv import load_csv
+
+    m = load_csv(csv, fps=fps)
+    if resample:
+        m = m.resample(resample)
+    problems = m.validate()
+    m.save(out)
+    note = f" ({len(problems)} joint-limit warnings, first: {problems[0]})" if problems else ""
+    console.print(f"{csv.name}: {m.num_frames} frames, {m.duration:.1f} s -> {out}{note}")
+
+
+def bench_tracker(
+    json_out: bool = typer.Option(False, "--json"),
+    motions: Path | None = typer.Option(None, help="Directory of G1Motion clips to evaluate."),
+    checkpoint: Path | None = typer.Option(None, help="Tracker checkpoint (default: shipped)."),
+    random_clips: int = typer.Option(30, help="Held-out random gestures (without --motions)."),
+    workers: int = typer.Option(2, help="Processes (clips are split between them)."),
+    seed: int = typer.Option(0),
+) -> None:
+    """Policy vs baseline on held-out clips: nominal, randomized physics, and a 40 N push."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from control.clips import held_out_clips, user_clips
+
+    if motions is not None:
+        if not motions.is_dir():
+            raise UserError(f"--motions {motions} is not a directory of .npz clips")
+        clips = user_clips(motions, held_out=False) + user_clips(motions, held_out=True)
+        if not clips:
+            raise UserError(f"no .npz clips in {motions}")
+    else:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            clips = held_out_clips(random_clips)
+    names = [c.name for c in clips]
+    console.print(f"evaluating {len(clips)} held-out clips with {workers} worker(s)")
+    jobs = [(i, c.motion, str(checkpoint) if checkpoint else None, seed + i)
+            for i, c in enumerate(clips)]  # fmt: skip
+    results = []
+    t0 = time.time()
+    with ProcessPoolExecutor(max_workers=workers) as pool, Progress(console=console) as bar:
+        task = bar.add_task("clips", total=len(jobs))
+        for r in pool.map(_evaluate_clip, jobs):
+            results.append(r)
+            bar.advance(task)
+    metrics = _summarize(results, names)
+    metrics["wall_s"] = round(time.time() - t0, 1)
+    if not json_out:
+        table = Table(title="Tracking RMSE (rad), held-out clips, nominal physics")
+        for col in ("joint", "policy", "baseline", "paper Table 2"):
+            table.add_column(col)
+        for j, name in enumerate(G1_JOINTS):
+            table.add_row(name, f"{metrics['rmse_per_joint'][name]:.4f}",
+                          f"{metrics['baseline_rmse_per_joint'][name]:.4f}",
+                          f"{PAPER_TABLE2[j]:.4f}")  # fmt: skip
+        Console().print(table)
+    print(json.dumps(metrics))
+
+
+def _evaluate_clip(job) -> dict:
+    """Run one clip under every condition of the benchmark (in a worker process)."""
+    import torch
+
+    from control.envs import Randomization, randomize_model
+    from control.rollout import Push, make_controller, rollout
+    from control.sim import G1Sim
+
+    torch.set_num_threads(1)
+    i, motion, checkpoint, seed = job
+    out = {}
+    rng = np.random.default_rng(seed)
+    rand = Randomization()
+    for cond in ("nominal", "randomized", "push"):
+        for ctl_name in ("policy", "baseline"):
+            sim = G1Sim()
+            kwargs = {"checkpoint": checkpoint} if ctl_name == "policy" else {}
+            # The controller is built on the nominal model (its inverse dynamics keep that
+            # copy); only the simulated robot's physics are randomised afterwards.
+            ctl = make_controller(ctl_name, sim, **kwargs)
+            push = None
+            if cond == "randomized":
+                crng = np.random.default_rng(seed)
+                randomize_model(sim.model, _nominal_model(), crng, rand)
+                sim.latency_substeps = int(crng.integers(0, 3))
+            if cond == "push":
+                t_push = rng.uniform(0.3, 0.7) * motion.duration
+                side = 1.0 if rng.random() < 0.5 else -1.0
+                push = Push(np.array([0.0, 40.0 * side, 0.0]), start=t_push, duration=0.2)
+            t0 = time.perf_counter()
+            r = rollout(motion, sim, ctl, push=push)
+            wall = time.perf_counter() - t0
+            out[(cond, ctl_name)] = {
+                "fell": r.fell,
+                "sq": ((r.ref_joint_pos - r.sim_joint_pos) ** 2).sum(0).tolist(),
+                "root_sq": ((r.ref_root_pos - r.sim_root_pos) ** 2).sum(0).tolist(),
+                "frames": len(r.times),
+                "ms_per_step": 1e3 * wall / max(1, len(r.times)),
+            }
+            if ctl_name == "policy" and cond == "nominal":
+                out["policy_ms"] = _policy_ms(ctl, motion)
+    policy_ms = out.pop("policy_ms")
+    return {"index": i, "conditions": {f"{c}/{k}": v for (c, k), v in out.items()},
+            "policy_ms": policy_ms}  # fmt: skip
+
+
+def _nominal_model():
+    from control.robot import _compiled, RobotConfig
+
+    return _compiled(RobotConfig())
+
+
+def _policy_ms(ctl, motion) -> float:
+    """Mean wall time of one policy inference (observation + network), batch of one."""
+    from control.rollout import MotionReference
+
+    ref = MotionReference.of(motion, ctl.sim.control_dt)
+    frames = [ref.frame(k) for k in range(0, len(ref), max(1, len(ref) // 50))]
+    t0 = time.perf_counter()
+    for f in frames:
+        ctl.action(f)
+    return 1e3 * (time.perf_counter() - t0) / len(frames)
+
+
+def _summarize(results: list[dict], names: list[str]) -> dict:
+    def pooled(key: str):
+        sq = np.zeros(29)
+        root = np.zeros(3)
+        frames = 0
+        falls = 0
+        for r in results:
+            c = r["conditions"][key]
+            sq += np.array(c["sq"])
+            root += np.array(c["root_sq"])
+            frames += c["frames"]
+            falls += c["fell"]
+        rmse = np.sqrt(sq / max(1, frames))
+        return rmse, np.sqrt(root / max(1, frames)), falls / max(1, len(results))
+
+    p_rmse, p_root, p_fall = pooled("nominal/policy")
+    b_rmse, _, b_fall = pooled("nominal/baseline")
+    pr_rmse, _, pr_fall = pooled("randomized/policy")
+    br_rmse, _, br_fall = pooled("randomized/baseline")
+    _, _, push_fall = pooled("push/policy")
+    _, _, bpush_fall = pooled("push/baseline")
+    fell_names = [names[r["index"]] for r in results if r["conditions"]["nominal/policy"]["fell"]]
+    return {
+        "clips": len(results),
+        "rmse_mean": round(float(p_rmse.mean()), 5),
+        "rmse_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, p_rmse)},
+        "root_pos_rmse": [round(float(v), 5) for v in p_root],
+        "fall_rate": round(p_fall, 4),
+        "baseline_rmse_mean": round(float(b_rmse.mean()), 5),
+        "baseline_rmse_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, b_rmse)},
+        "baseline_fall_rate": round(b_fall, 4),
+        "randomized_rmse_mean": round(float(pr_rmse.mean()), 5),
+        "randomized_fall_rate": round(pr_fall, 4),
+        "baseline_randomized_rmse_mean": round(float(br_rmse.mean()), 5),
+        "baseline_randomized_fall_rate": round(br_fall, 4),
+        "push_survival": round(1.0 - push_fall, 4),
+        "baseline_push_survival": round(1.0 - bpush_fall, 4),
+        "policy_ms": round(float(np.mean([r["policy_ms"] for r in results])), 4),
+        "policy_fell_on": fell_names[:20],
+    }
+
+
+def register(app: typer.Typer, bench: typer.Typer) -> None:
+    from agent.cli import train_app
+
+    train_app.command("tracker")(train_tracker)
+    app.command()(track)
+    motion_app.command("import-csv")(import_csv)
+    app.add_typer(motion_app, name="motion")
+    bench.command("tracker")(bench_tracker)

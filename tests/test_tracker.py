@@ -1,0 +1,167 @@
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from control.baseline import BaselineController
+from control.clips import Clip, random_gesture
+from control.envs import Randomization, RewardConfig, TrackingEnvs
+from control.joints import G1_JOINTS, JOINT_INDEX
+from control.rollout import MotionReference
+from control.sim import G1Sim
+from control.tracker import (
+    OBS_DIM,
+    ActorCritic,
+    PolicyConfig,
+    TrackerController,
+    TrackerError,
+    action_scale,
+    load_checkpoint,
+    save_checkpoint,
+)
+from control.train import TrainConfig, Trainer
+
+
+@pytest.fixture(scope="module")
+def clips():
+    return [Clip(f"random/{s}", random_gesture(s, seconds=3.0), "random") for s in range(2)]
+
+
+def test_observation_and_action_follow_joint_order():
+    sim = G1Sim()
+    ctl = TrackerController(sim, model=ActorCritic())
+    ref = MotionReference.of(random_gesture(3, seconds=2.0), sim.control_dt)
+    frame = ref.frame(10)
+    obs = ctl._inputs(frame)
+    from control.tracker import observe
+
+    o = observe(obs)
+    assert o.shape == (1, OBS_DIM)
+    # The q - q_ref block sits at a documented offset, in G1_JOINTS order.
+    start = 12 + 29 * 4
+    elbow = JOINT_INDEX["right_elbow"]
+    assert o[0, start + elbow] == pytest.approx(sim.joint_pos[elbow] - frame.joint_pos[elbow],
+                                                abs=1e-5)
+    assert ctl.action(frame).shape == (len(G1_JOINTS),)
+    alpha = action_scale()
+    assert alpha.shape == (29,) and np.all(alpha > 0) and np.all(alpha <= 0.3)
+
+
+def test_zero_policy_output_is_exactly_the_baseline():
+    sim = G1Sim()
+    policy = TrackerController(sim, model=ActorCritic())  # output layer starts at zero
+    baseline = BaselineController(sim)
+    ref = MotionReference.of(random_gesture(4, seconds=2.0), sim.control_dt)
+    for k in (0, 20, 60):
+        frame = ref.frame(k)
+        assert np.array_equal(policy.targets(frame), baseline.targets(frame))
+        sim.step(baseline.targets(frame))
+
+
+def test_saved_policy_reloads_to_identical_actions(tmp_path):
+    torch.manual_seed(0)
+    model = ActorCritic()
+    for p in model.actor.parameters():
+        p.data.normal_(0, 0.1)
+    model.normalizer.update(torch.randn(64, OBS_DIM))
+    path = save_checkpoint(model, tmp_path / "t.safetensors", {"iteration": 3})
+    back, meta = load_checkpoint(path)
+    x = torch.randn(5, OBS_DIM)
+    assert torch.equal(model.act_mean(x), back.act_mean(x))
+    assert meta["iteration"] == 3
+
+
+def test_missing_or_bad_checkpoint_is_a_user_error(tmp_path):
+    with pytest.raises(TrackerError, match="not found"):
+        load_checkpoint(tmp_path / "none.safetensors")
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(TrackerError, match="not a tracker checkpoint"):
+        load_checkpoint(bad)
+
+
+def test_environments_are_deterministic_per_seed(clips):
+    def run(seed):
+        envs = TrackingEnvs(clips, num_envs=4, seed=seed, nthread=1, model_pool=2)
+        rng = np.random.default_rng(0)
+        out = []
+        for _ in range(5):
+            r, done, timeout, info, ended = envs.step(rng.normal(size=(4, 29)) * 0.1)
+            envs.reset(ended)
+            out.append(r)
+        return np.array(out), envs.observe(noisy=True)
+
+    (r1, o1), (r2, o2), (r3, _) = run(1), run(1), run(2)
+    assert np.array_equal(r1, r2) and np.array_equal(o1, o2)
+    assert not np.array_equal(r1, r3)
+
+
+def test_batched_baseline_matches_the_single_controller(clips):
+    envs = TrackingEnvs(clips, num_envs=3, seed=0, nthread=1, model_pool=1,
+                        randomization=Randomization.none())
+    frames = envs._ref(1)
+    ctrl = envs.baseline_ctrl(frames)
+    assert ctrl.shape == (3, 29) and np.all(np.isfinite(ctrl))
+    # The same state through the single-robot path gives the same torques.
+    from control.baseline import ReferenceFrame
+
+    b = envs.bank
+    f = frames[0]
+    ref = ReferenceFrame(b.joint_pos[f], b.joint_vel[f], b.joint_acc[f],
+                         b.root_pos[f] + envs.s.root_offset[0], b.root_quat[f])
+    touch = envs._touch()[0] > 1.0
+    tau = envs.id.torques(envs.qpos()[0], envs.qvel()[0], ref, (bool(touch[0]), bool(touch[1])))
+    single = b.joint_pos[f] + (envs.kd / envs.kp) * b.joint_vel[f] + tau / envs.kp
+    assert np.allclose(single, ctrl[0], atol=1e-9)
+
+
+class ToyTracking:
+    """A point on a line chasing a moving target: PPO must learn to follow it."""
+
+    def __init__(self, n=64, seed=0):
+        self.rng = np.random.default_rng(seed)
+        self.n = n
+        self.x = np.zeros(n)
+        self.t = self.rng.uniform(0, 6, n)
+        self.steps = np.zeros(n, int)
+        self.reward_cfg = RewardConfig()
+        self.clip_fail = np.zeros(1)
+
+        class Bank:
+            names = ["toy"]
+
+        self.bank = Bank()
+
+    def target(self):
+        return np.sin(self.t)
+
+    def observe(self, noisy=True):
+        return np.stack([self.x - self.target(), np.cos(self.t)], 1).astype(np.float32)
+
+    def step(self, a):
+        self.x = self.x + 0.2 * np.tanh(a[:, 0])
+        self.t = self.t + 0.1
+        self.steps += 1
+        err = self.x - self.target()
+        reward = np.exp(-(err**2) / 0.05)
+        done = np.abs(err) > 2.0
+        timeout = (self.steps >= 40) & ~done
+        ended = np.flatnonzero(done | timeout)
+        return reward, done, timeout, {"episode_return": reward, "fell": done}, ended
+
+    def reset(self, ended):
+        self.x[ended] = 0.0
+        self.t[ended] = self.rng.uniform(0, 6, len(ended))
+        self.steps[ended] = 0
+
+
+def test_ppo_improves_return_on_a_toy_tracking_task(tmp_path):
+    torch.manual_seed(0)
+    cfg = TrainConfig(num_envs=64, steps_per_iter=40, total_samples=64 * 40 * 12, lr=3e-3,
+                      policy=PolicyConfig(actor_hidden=(32, 32), critic_hidden=(32, 32),
+                                          init_log_std=-0.5, obs_dim=2, action_dim=1))
+    trainer = Trainer(cfg, tmp_path / "toy.safetensors", envs=ToyTracking(), log=lambda *_: None)
+    trainer.train()
+    rewards = [r["reward_mean"] for r in trainer.history]
+    assert np.mean(rewards[-3:]) > np.mean(rewards[:2]) + 0.1
