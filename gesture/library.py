@@ -195,14 +195,17 @@ def _smooth(x: np.ndarray, width: int) -> np.ndarray:
 
 
 def _settled(speed: np.ndarray, order: Iterable[int], start: int) -> int | None:
-    """First local speed minimum from `start` on (in scan order) below half the peak so far."""
+    """First frame from `start` on (in scan order) where the hand has nearly stopped (15 % of
+    the peak speed so far) or slows through a local minimum below half of that peak."""
     peak, started, n = 0.0, False, len(speed)
     for k in order:
         peak = max(peak, float(speed[k]))
         started = started or k == start
         if not started or k <= 0 or k >= n - 1:
             continue
-        if speed[k] <= speed[k - 1] and speed[k] <= speed[k + 1] and speed[k] <= 0.5 * peak:
+        if speed[k] <= 0.15 * peak:
+            return k
+        if speed[k] <= 0.5 * peak and speed[k] < speed[k - 1] and speed[k] < speed[k + 1]:
             return k
     return None
 
@@ -212,9 +215,10 @@ def detect_phases(motion: G1Motion, kinematics: HandKinematics | None = None) ->
 
     prep start / retract end: where the hands leave and come back to rest (the movement onset
     before 10 % of the peak displacement, and the stop after it); stroke start / end: where the
-    approach to the gesture space has slowed to half its speed after passing half of the peak
-    displacement (and the mirror of that before the retraction); stroke peak: the fastest moment
-    of the stroke, or its furthest point when the stroke is a hold.
+    approach to the gesture space has slowed down after passing half of the peak displacement
+    (and the mirror of that before the retraction); stroke peak: where the fastest movement of
+    the stroke lands (the hit of a chop, the end of a push), or the start of a held stroke.
+    The same meaning as the authored marks of the built-in library.
     """
     kin = kinematics or HandKinematics()
     fps = motion.fps
@@ -245,11 +249,11 @@ def detect_phases(motion: G1Motion, kinematics: HandKinematics | None = None) ->
     if s_start is None or s_end is None or s_end < s_start:
         i80 = above(0.8)
         s_start, s_end = int(i80[0]), int(i80[-1])
-    window = slice(s_start, s_end + 1)
-    if speed[window].max() >= 0.25 * vmax:
-        peak = s_start + int(np.argmax(speed[window]))
-    else:
-        peak = s_start + int(np.argmax(disp[window]))
+    fastest = s_start + int(np.argmax(speed[s_start : s_end + 1]))
+    if speed[fastest] >= 0.25 * vmax:  # a moving stroke: its peak is where that movement lands
+        peak = _settled(speed, range(fastest, s_end + 1), fastest) or s_end
+    else:  # a held stroke: the moment the hand arrives
+        peak = s_start
     idx = np.maximum.accumulate(np.array([prep, s_start, peak, s_end, retract]))
     return PhaseMarks(*(float(i) / fps for i in idx))
 
