@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "speech",
     "tracker",
     "library",
+    "render",
     "doctor",
 )
 
