@@ -1004,13 +1004,17 @@ def write_sync_turn(
     data = mujoco.MjData(model)
     path = Path(path)
     qpos = motion.qpos()
+    # The reference differs from the robot only in a still left arm: the ghost costs what a
+    # turn's ghost costs, while everything that moves at the strokes moves in both at once.
+    ref = qpos.copy()
+    ref[:, 7 + JOINT_INDEX["left_shoulder_roll"]] += 0.25
+    ref[:, 7 + JOINT_INDEX["left_elbow"]] -= 0.3
     with Recorder(path, model, ghost=True) as rec:
         rec.log_audio(0.0, audio, rate)
         for k, ti in enumerate(t):
-            # A perfect tracker: the ghost coincides with the robot and moves at the same time.
             data.qpos[:] = qpos[k]
             mujoco.mj_kinematics(model, data)
-            rec.log_frame(float(ti), data, qpos[k])
+            rec.log_frame(float(ti), data, ref[k])
         for i, s in enumerate(strokes):
             rec.log_word(s, ("one", "two", "three", "four", "five")[i % 5])
             rec.log_event(s, "BEAT", kind="gesture")

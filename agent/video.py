@@ -23,8 +23,10 @@ import copy
 import functools
 import importlib
 import os
+import queue
 import subprocess
 import sys
+import threading
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -80,7 +82,9 @@ def _install_hint(names: tuple[str, ...] = BACKENDS) -> str:
         for n in names
         if n in APT_PACKAGES
     ]
-    return " or ".join(parts) if parts else "a working OpenGL driver"
+    if parts:
+        return "install one: " + " or ".join(parts)
+    return "it needs a display; unset MUJOCO_GL to render headless with EGL or OSMesa"
 
 
 def _probe(name: str) -> str | None:
@@ -135,20 +139,20 @@ def select_backend() -> str:
             return name
         reasons.append(f"{name}: {why}")
     raise RenderBackendError(
-        f"no offscreen OpenGL backend works ({'; '.join(reasons)}); install "
-        f"one: {_install_hint(candidates)}"
+        f"no offscreen OpenGL backend works ({'; '.join(reasons)}); {_install_hint(candidates)}"
     )
 
 
 def _context_class(name: str):
     if name in APT_PACKAGES:
         os.environ.setdefault("PYOPENGL_PLATFORM", name)
+    module = "glfw" if name == "glx" else name  # mujoco serves MUJOCO_GL=glx through GLFW
     try:
-        return importlib.import_module(f"mujoco.{name}").GLContext
+        return importlib.import_module(f"mujoco.{module}").GLContext
     except (ImportError, AttributeError, OSError, RuntimeError) as exc:
         raise RenderBackendError(
             f"MUJOCO_GL={name} cannot be used ({str(exc).splitlines()[0]}); "
-            f"install {_install_hint((name,))}"
+            f"{_install_hint((name,))}"
         ) from None
 
 
@@ -404,7 +408,7 @@ class OffscreenRenderer:
             self.close()
             raise RenderBackendError(
                 f"cannot start {self.backend} rendering ({str(exc).splitlines()[0][:160]}); "
-                f"install {_install_hint((self.backend,))}"
+                f"{_install_hint((self.backend,))}"
             ) from None
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         self.scene = mujoco.MjvScene(self.model, maxgeom=1000)
@@ -513,6 +517,7 @@ class Mp4Writer:
         sample_rate: int = 22050,
         crf: int = 23,
         preset: str = "veryfast",
+        threaded: bool = True,
     ):
         import av
 
@@ -540,8 +545,32 @@ class Mp4Writer:
             self._samples = np.asarray(audio, dtype=np.float32)
         self.frames = 0
         self._closed = False
+        self._error: Exception | None = None
+        # Encoding on a second thread overlaps the next frame's rendering (MuJoCo's GL calls
+        # and PyAV's encoder both release the GIL).
+        self._queue: queue.Queue | None = queue.Queue(maxsize=4) if threaded else None
+        if self._queue is not None:
+            self._worker = threading.Thread(target=self._drain, name="mp4-writer", daemon=True)
+            self._worker.start()
 
     def write(self, rgb: np.ndarray) -> None:
+        """Queue one RGB frame (height, width, 3) uint8; encoded on the writer's thread."""
+        if self._error is not None:
+            raise VideoError(f"cannot write {self.path}: {self._error}")
+        if self._queue is None:
+            self._encode(rgb)
+        else:
+            self._queue.put(rgb)
+
+    def _drain(self) -> None:
+        while (rgb := self._queue.get()) is not None:
+            if self._error is None:
+                try:
+                    self._encode(rgb)
+                except Exception as exc:  # reported by the next write() or close()
+                    self._error = exc
+
+    def _encode(self, rgb: np.ndarray) -> None:
         import av
 
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")
@@ -578,7 +607,12 @@ class Mp4Writer:
         if self._closed:
             return
         self._closed = True
+        if self._queue is not None:
+            self._queue.put(None)
+            self._worker.join()
         try:
+            if self._error is not None:
+                raise VideoError(f"cannot write {self.path}: {self._error}")
             for packet in self._video.encode(None):
                 self._out.mux(packet)
             if self._audio is not None:
