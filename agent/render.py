@@ -814,7 +814,7 @@ def _render_sheet(
             options.camera, all_q, w, h, options.fps, float(renderer.model.vis.global_.fovy)
         )
         idx = np.clip(
-            np.round((ts - ts[0] + (ts[0] - timeline.span()[0])) * options.fps).astype(int),
+            np.round((ts - timeline.span()[0]) * options.fps).astype(int),
             0,
             len(cams_all) - 1,
         )

@@ -21,6 +21,7 @@ from agent.render import (
     render_motion,
     render_recording,
     sheet_layout,
+    timeline_from_recording,
 )
 from control.joints import JOINT_INDEX
 from control.rollout import make_controller, rollout
@@ -77,6 +78,15 @@ def test_mp4_has_expected_frames_duration_and_audio(say_recording, tmp_path):
     start, samples, rate = video.decode_audio(out)
     onset = start + np.argmax(np.abs(samples) > 0.1) / rate
     assert onset == pytest.approx(SPEECH_START, abs=0.01)  # the speech starts where it was logged
+
+
+def test_recording_timeline_has_words_gestures_and_audio(say_recording):
+    tl = timeline_from_recording(say_recording)
+    assert [w for _, w in tl.words] == ["Hello", "there,", "friend."]
+    assert tl.gestures == [(pytest.approx(0.5), "HAND WAVE")]
+    assert tl.audio.start == pytest.approx(SPEECH_START) and tl.audio.sample_rate == RATE
+    assert tl.reference is not None and tl.robot.qpos.shape[1] == 36
+    assert tl.span() == (pytest.approx(0.0), pytest.approx(SPEECH_START + SPEECH_S, abs=1e-3))
 
 
 def test_contact_sheet_has_the_grid_size(say_recording, tmp_path):
