@@ -958,16 +958,16 @@ def hand_measure_up(ik: HandIK) -> GestureSpec:
 
 @gesture
 def hand_measure_down(ik: HandIK) -> GestureSpec:
-    bend = waist(pitch=0.42, yaw=-0.1)
+    bend = waist(pitch=0.3, yaw=-0.1)
     low = ik.solve(
         "right",
-        HandTarget((0.3, -0.2, -0.08), palm=(-0.4, 0, -1), fingers=(1, 0, -0.3)),
+        HandTarget((0.42, -0.18, -0.05), palm=(-0.4, 0, -1), fingers=(1, 0, -0.3)),
         bend,
         arm("right", pitch=-0.8, roll=0.3, elbow=0.9, wroll=1.4),
     )
     lower = ik.solve(
         "right",
-        HandTarget((0.29, -0.2, -0.16), palm=(-0.4, 0, -1), fingers=(1, 0, -0.3)),
+        HandTarget((0.41, -0.18, -0.13), palm=(-0.4, 0, -1), fingers=(1, 0, -0.3)),
         bend,
         low,
     )

@@ -841,19 +841,26 @@ class SegImport:
     failed: list[tuple[Path, str]]
 
 
+def check_import_target(out: str | Path) -> None:
+    """An import writes a new directory, outside the source tree (SeG must never be committed)."""
+    out = Path(out)
+    refuse_inside_source_tree(out, "an imported SeG library")
+    if (out / METADATA_FILE).exists():
+        raise LibraryError(f"{out} already holds a gesture library; choose a new directory")
+
+
 def import_seg(seg_dir: str | Path, out: str | Path, workers: int | None = None,
                skip_bad: bool = False,
-               progress: Callable[[int, int, str], None] | None = None) -> SegImport:  # fmt: skip
+               progress: Callable[[int, int, str], None] | None = None,
+               plan: SegPlan | None = None) -> SegImport:  # fmt: skip
     """Retarget a user's SeG dataset into a library directory at `out` (never in the repo).
 
     Every row's clips become entries with the row's metadata and detected phases. A BVH that
     fails to retarget is an error naming the file, unless skip_bad (then it is listed).
     """
     out = Path(out)
-    refuse_inside_source_tree(out, "an imported SeG library")
-    if (out / METADATA_FILE).exists():
-        raise LibraryError(f"{out} already holds a gesture library; choose a new directory")
-    plan = plan_seg_import(seg_dir)
+    check_import_target(out)
+    plan = plan or plan_seg_import(seg_dir)
     jobs = [(label, path) for label, paths in plan.clips.items() for path in paths]
     label_of = {str(path): label for label, path in jobs}
     workers = workers or min(2, os.cpu_count() or 1)

@@ -244,7 +244,7 @@ def _bvh_text(right_raise_deg: np.ndarray, left_open_deg: np.ndarray, fps: float
 
 def _profile(seconds, moves, fps=60.0):
     """Minimum-jerk angle profile: moves = [(start s, end s, degrees added)]."""
-    t = np.arange(int(round(seconds * fps)) + 1) / fps
+    t = np.arange(round(seconds * fps) + 1) / fps
     out = np.zeros_like(t)
     for a, b, deg in moves:
         s = np.clip((t - a) / (b - a), 0, 1)
@@ -355,7 +355,7 @@ def test_cli_reports_a_bad_row_in_one_line(tmp_path):
     bad_row = [["SA-001", "MOCCA", None, "no label", "meaning", "x"]]
     seg = _write_seg(tmp_path, bad_row, {})
     run = subprocess.run([sys.executable, "-m", "agent.cli", "library", "import-seg", str(seg),
-                          "-o", str(tmp_path / "out")], capture_output=True, text=True,
+                          "-o", str(tmp_path / "out")], capture_output=True, text=True, check=False,
                          timeout=120)  # fmt: skip
     assert run.returncode == 2
     assert run.stderr.strip().count("\n") == 0

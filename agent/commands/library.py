@@ -148,10 +148,11 @@ def import_seg(
     skip_bad: bool = typer.Option(False, "--skip-bad", help="Leave out BVH files that fail."),
 ):
     """Retarget a SeG dataset you downloaded yourself into a gesture library directory."""
+    from gesture.library import check_import_target, plan_seg_import
     from gesture.library import import_seg as run_import
-    from gesture.library import plan_seg_import
 
-    plan = plan_seg_import(seg_dir)  # reads the sheet first: row errors before any work
+    check_import_target(out)  # refuse the source tree before any work
+    plan = plan_seg_import(seg_dir)  # and read the sheet: row errors before any retargeting
     console.print(f"{len(plan.rows)} labels, {plan.num_clips} clips to retarget "
                   f"on {workers} process(es)")  # fmt: skip
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -162,6 +163,7 @@ def import_seg(
             out,
             workers=workers,
             skip_bad=skip_bad,
+            plan=plan,
             progress=lambda done, total, name: bar.update(
                 task, completed=done, description=f"retargeting {name}"
             ),
