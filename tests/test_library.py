@@ -360,3 +360,20 @@ def test_cli_reports_a_bad_row_in_one_line(tmp_path):
     assert run.returncode == 2
     assert run.stderr.strip().count("\n") == 0
     assert "row 4: the Label cell is empty" in run.stderr
+
+
+def test_rows_differing_only_in_source_mark_share_their_clips(tmp_path):
+    from gesture.library import plan_seg_import
+
+    rows = [["SA-010", "MOCCA", "HAND WAVE [1]", "wave", "greeting", "Hi."],
+            ["SA-011", "Other", "hand wave [2]", "", "farewell", "Bye."]]  # fmt: skip
+    seg = _write_seg(tmp_path, rows, {"HAND_WAVE-1.bvh": "", "HAND_WAVE-2.bvh": ""})
+    plan = plan_seg_import(seg)
+    assert list(plan.rows) == ["HAND WAVE"]
+    row = plan.rows["HAND WAVE"]
+    assert (row.meaning, row.source, row.index) == (
+        "greeting / farewell",
+        "MOCCA / Other",
+        "SA-010",
+    )
+    assert [p.name for p in plan.clips["HAND WAVE"]] == ["HAND_WAVE-1.bvh", "HAND_WAVE-2.bvh"]
