@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "speech",
     "tracker",
     "library",
+    "retarget",
     "render",
     "doctor",
 )
