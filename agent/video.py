@@ -7,14 +7,18 @@ context exists. `mujoco.Renderer` fixes its backend when mujoco is imported, whi
 long before it renders, so `OffscreenRenderer` drives `MjrContext` with the chosen context itself.
 No backend: `RenderBackendError` (a UserError) naming the apt packages to install.
 
-Look and speed, chosen by measurement on this 2-core machine (Mesa llvmpipe, 640x480):
-MuJoCo's default offscreen buffer has 4x multisampling, which costs llvmpipe most of its time
-(the menagerie scene: 2-5 frames/s); without it, and with the robot's 393k visual triangles
-simplified to about 80k (quadric vertex clustering in 4 mm cells, invisible at this size),
-frames take 25-40 ms. Shadows cost about 3x that and reflections about 1.7x, so both are off
-by default (`Look(shadows=True)` brings shadows back). The ghost is a second, coarser robot
-(10 mm cells) attached with MjSpec into the same model, drawn translucent, in its own geom group
-so that leaving it out costs nothing.
+Look and speed, chosen by measurement on this 2-core machine (Mesa llvmpipe, 640x480, CPU time
+per frame, which other jobs on the machine do not skew the way wall time is skewed):
+- MuJoCo's offscreen buffer defaults to 4x multisampling; on llvmpipe that alone costs 150-300 ms
+  a frame. Without it: 78 ms with the full meshes. Multisampling is off (`Look.samples`).
+- The robot's 393k visual triangles simplified to 101k (quadric vertex clustering in 4 mm cells,
+  about one pixel at this size; smooth normals): 45 ms. 6 mm cells (66k) save 6 ms more but
+  look blotchy. The floor costs about 10 ms of it, the sky 5, the robot 22.
+- Shadows add about 150 ms and reflections about 20, so both are off by default
+  (`Look(shadows=True)` brings shadows back). H.264 encoding adds about 5 ms, on its own thread.
+The ghost is a second, coarser robot (10 mm cells) attached with MjSpec into the same model,
+drawn translucent, in its own geom group so that leaving it out costs nothing; each frame its
+parts that sit within 1 cm of the robot's are skipped, so only the tracking error shows.
 """
 
 from __future__ import annotations
@@ -525,7 +529,10 @@ class Mp4Writer:
         self.fps = Fraction(fps).limit_denominator(1001)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._out = av.open(str(self.path), mode="w", format="mp4")
+            # faststart: the index goes first, so browsers play the file while it loads.
+            self._out = av.open(
+                str(self.path), mode="w", format="mp4", options={"movflags": "faststart"}
+            )
         except (OSError, av.FFmpegError) as exc:
             raise VideoError(f"cannot write {self.path}: {exc}") from None
         codec = _video_codec()
