@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "sim",
     "speech",
     "tracker",
+    "rvq",
     "library",
     "retarget",
     "render",
@@ -68,13 +69,18 @@ def main() -> None:
     except typer.Abort:
         typer.echo("aborted", err=True)
         sys.exit(2)
-    except Exception as exc:  # click usage errors carry their own exit code
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
+    except Exception as exc:
+        if _is_usage_error(exc):  # a bad flag or missing argument: one line, exit 2
+            typer.echo(f"error: {exc.format_message()}", err=True)
             sys.exit(2)
         raise
+
+
+def _is_usage_error(exc: Exception) -> bool:
+    """Click's usage exceptions, from whichever click copy typer uses (0.29 bundles one)."""
+    return any(cls.__name__ == "ClickException" for cls in type(exc).__mro__) and hasattr(
+        exc, "format_message"
+    )
 
 
 if __name__ == "__main__":

@@ -1,0 +1,191 @@
+"""Commands of the motion tokenizer concern: train, reconstruct, benchmark."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+from control.errors import UserError
+from control.joints import G1_JOINTS
+
+console = Console(stderr=True)
+rvq_app = typer.Typer(help="The RVQ-VAE motion tokenizer.", no_args_is_help=True)
+
+
+def load_motions(paths: list[Path]) -> list:
+    """G1Motion clips from .npz / .csv files and directories of them (recursively)."""
+    from gesture.motion import REFERENCE_FPS, G1Motion
+    from gesture.motion_csv import load_csv
+
+    out = []
+    for p in paths:
+        if not p.exists():
+            raise UserError(f"motion path not found: {p}")
+        files = sorted(p.glob("**/*")) if p.is_dir() else [p]
+        for f in files:
+            if f.suffix == ".npz":
+                out.append(G1Motion.load(f).resample(REFERENCE_FPS))
+            elif f.suffix == ".csv":
+                out.append(load_csv(f).resample(REFERENCE_FPS))
+    return out
+
+
+def corpus_motions(data: Path, split: str) -> list:
+    """The takes of a g1talk corpus directory (see gesture.corpus) as G1Motion clips."""
+    from gesture.corpus import Corpus
+
+    if not (data / "manifest.json").is_file():
+        raise UserError(f"{data} is not a g1talk corpus (no manifest.json); "
+                        "build one with `g1talk data bootstrap` or `g1talk data prepare`")  # fmt: skip
+    return Corpus(data).motions(split)
+
+
+def _library_motions() -> list:
+    from gesture.library import load_library
+    from gesture.motion import REFERENCE_FPS
+
+    return [e.clip.resample(REFERENCE_FPS) for e in load_library()]
+
+
+def train_rvq_cmd(
+    out: Path = typer.Option(Path("runs/rvq/rvq.safetensors"), "-o", "--out"),
+    data: Path | None = typer.Option(None, help="g1talk corpus directory (training split)."),
+    motions: list[Path] = typer.Option([], "--motions", help="More .npz/.csv clips or dirs."),
+    g1_moves: Path | None = typer.Option(None, help="G1 Moves dir (default: ../shared, if there)."),
+    library: bool = typer.Option(True, help="Include the built-in gesture library clips."),
+    steps: int = typer.Option(4000),
+    batch: int = typer.Option(32),
+    threads: int = typer.Option(2),
+) -> None:
+    """Train the RVQ-VAE (resumable; checkpoint, log and loss plot next to OUT)."""
+    import torch
+
+    from control.clips import g1_moves_dir
+    from gesture.train_rvq import RVQTrainConfig, motion_sources, train_rvq
+
+    torch.set_num_threads(threads)
+    clips, sources = [], []
+    if data is not None:
+        clips += corpus_motions(data, "train")
+        sources.append(f"corpus {data}")
+    root = g1_moves or g1_moves_dir()
+    moves = motion_sources(root, held_out=False) if root else []
+    if moves:
+        clips += moves
+        sources.append("G1 Moves (CC BY 4.0, converted; every fifth file held out)")
+    if library:
+        clips += _library_motions()
+        sources.append("built-in gesture library")
+    if motions:
+        clips += load_motions(motions)
+        sources.append("user clips")
+    if not clips:
+        raise UserError("no training motion: pass --data, --motions or --g1-moves")
+    minutes = sum(m.duration for m in clips) / 60
+    console.print(f"training on {len(clips)} clips, {minutes:.1f} min: {'; '.join(sources)}")
+    cfg = RVQTrainConfig(steps=steps, batch=batch)
+    with Progress(TextColumn("[bold]RVQ-VAE"), BarColumn(), TextColumn("step {task.completed}"
+                  "/{task.total}"), TextColumn("{task.fields[info]}"), TimeRemainingColumn(),
+                  console=console) as bar:  # fmt: skip
+        task = bar.add_task("rvq", total=steps, info="")
+
+        def progress(rec):
+            bar.update(task, completed=rec["step"],
+                       info=f"loss {rec['loss']:.4f} ppl0 {rec['arms_perplexity0']:.0f}")  # fmt: skip
+
+        train_rvq(clips, out, cfg, progress=progress, sources="; ".join(sources))
+    console.print(f"done: {out}")
+
+
+def reconstruct(
+    motion: Path = typer.Argument(..., help="G1Motion .npz or motion CSV."),
+    out: Path = typer.Option(..., "-o", "--out", help="Reconstructed G1Motion .npz."),
+    plot: Path | None = typer.Option(None, help="PNG: original vs reconstructed, 6 joints."),
+    rvq: Path | None = typer.Option(None, help="Tokenizer checkpoint (default: shipped)."),
+    levels: int | None = typer.Option(None, help="Decode with the first N residual levels."),
+) -> None:
+    """Encode a motion to tokens and decode it back (the paper's Figure 2 with --plot)."""
+    from gesture.rvq import MotionTokenizer
+
+    model, _ = MotionTokenizer.load(rvq)
+    m = load_motions([motion])[0]
+    rec = model.reconstruct(m, levels)
+    rec.save(out)
+    rmse = np.sqrt(((rec.joint_pos - m.joint_pos) ** 2).mean(0))
+    console.print(f"{motion.name}: {m.duration:.1f} s, RMSE mean {rmse.mean():.4f} rad -> {out}")
+    if plot is not None:
+        plot_reconstruction(m, rec, plot)
+        console.print(f"plot -> {plot}")
+
+
+def plot_reconstruction(orig, rec, path: Path, joints: tuple[int, ...] | None = None) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    joints = joints or (15, 16, 18, 22, 23, 25)  # both arms' shoulder pitch/roll and elbow
+    fig, axes = plt.subplots(len(joints), 1, figsize=(10, 1.6 * len(joints)), sharex=True)
+    for ax, j in zip(axes, joints):
+        ax.plot(orig.times, orig.joint_pos[:, j], "b-", lw=1.2, label="original")
+        ax.plot(rec.times, rec.joint_pos[:, j], "r--", lw=1.2, label="reconstructed")
+        ax.set_ylabel(G1_JOINTS[j].replace("_", " "), fontsize=7)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=7)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle("RVQ-VAE: original vs reconstructed G1 motion")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def bench_rvq(
+    json_out: bool = typer.Option(False, "--json"),
+    data: Path | None = typer.Option(None, help="Corpus directory (its test split)."),
+    motions: list[Path] = typer.Option([], "--motions", help="Clips or dirs to evaluate."),
+    rvq: Path | None = typer.Option(None, help="Tokenizer checkpoint (default: shipped)."),
+    g1_moves: Path | None = typer.Option(None, help="G1 Moves dir for the default split."),
+) -> None:
+    """Held-out reconstruction error, code usage and speed of the tokenizer."""
+    import torch
+
+    from control.clips import g1_moves_dir
+    from gesture.rvq import MotionTokenizer
+    from gesture.train_rvq import evaluate, motion_sources
+
+    torch.set_num_threads(1)
+    model, meta = MotionTokenizer.load(rvq)
+    if motions:
+        clips = load_motions(motions)
+    elif data is not None:
+        clips = corpus_motions(data, "test")
+    else:
+        root = g1_moves or g1_moves_dir()
+        clips = motion_sources(root, held_out=True) if root else []
+        if not clips:
+            raise UserError("no held-out data: pass --data CORPUS or --motions FILES")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        metrics = evaluate(model, clips)
+    metrics["checkpoint_step"] = meta.get("step")
+    if not json_out:
+        for k, v in metrics.items():
+            if k != "rmse_per_joint":
+                console.print(f"{k:>22}: {v}")
+    print(json.dumps(metrics))
+
+
+def register(app: typer.Typer, bench: typer.Typer) -> None:
+    from agent.cli import train_app
+
+    train_app.command("rvq")(train_rvq_cmd)
+    rvq_app.command("reconstruct")(reconstruct)
+    app.add_typer(rvq_app, name="rvq")
+    bench.command("rvq")(bench_rvq)

@@ -1,0 +1,221 @@
+"""Training and evaluation of the RVQ-VAE motion tokenizer.
+
+Data: any G1Motion clips — the built-in gesture library, the real G1 Moves motions (CC BY 4.0,
+read from ../shared/data/g1-moves or a path you give), a g1talk corpus directory, retargeted
+BVH. Random windows of `window` frames; per-part feature normalizer fitted on the training
+data. Held out for the benchmark: every fifth G1 Moves file (the same split as the tracker).
+Checkpoint (safetensors + JSON with config, data hash, step) and a JSONL log at least every
+`checkpoint_minutes`; resumes from them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from gesture.motion import REFERENCE_FPS, G1Motion
+from gesture.rvq import PARTS, MotionTokenizer, Normalizer, RVQConfig, motion_features
+from gesture.rvq import reconstruction_losses
+
+
+@dataclass
+class RVQTrainConfig:
+    steps: int = 6000
+    batch: int = 32
+    window: int = 64  # frames (1.28 s)
+    lr: float = 1e-3
+    w_vel: float = 2.0
+    w_acc: float = 1.0
+    seed: int = 0
+    checkpoint_minutes: float = 5.0
+
+
+def motion_sources(g1_moves: Path | None, held_out: bool) -> list[G1Motion]:
+    """G1 Moves clips of one split (every fifth file by sorted name is held out)."""
+    from gesture.motion_csv import load_csv
+
+    if g1_moves is None or not g1_moves.is_dir():
+        return []
+    files = sorted(g1_moves.glob("*/*.csv"))
+    return [load_csv(f).resample(REFERENCE_FPS) for i, f in enumerate(files)
+            if (i % 5 == 2) == held_out]  # fmt: skip
+
+
+def data_hash(motions: list[G1Motion]) -> str:
+    h = hashlib.sha256()
+    for m in motions:
+        h.update(np.ascontiguousarray(m.joint_pos, dtype=np.float32).tobytes())
+    return h.hexdigest()[:16]
+
+
+class WindowSampler:
+    def __init__(self, motions: list[G1Motion], window: int, normalizer: Normalizer, seed: int):
+        self.window = window
+        self.rng = np.random.default_rng(seed)
+        feats = [motion_features(m) for m in motions if m.num_frames >= window]
+        if not feats:
+            raise ValueError(f"no training motion is at least {window} frames long")
+        self.feats = [{p: normalizer.norm(p, f[p]) for p in PARTS} for f in feats]
+        lengths = np.array([len(f["body"]) for f in self.feats], float)
+        self.p = lengths / lengths.sum()
+
+    def batch(self, n: int) -> dict[str, torch.Tensor]:
+        out = {p: [] for p in PARTS}
+        for k in self.rng.choice(len(self.feats), size=n, p=self.p):
+            f = self.feats[k]
+            s = self.rng.integers(0, len(f["body"]) - self.window + 1)
+            for p in PARTS:
+                out[p].append(f[p][s : s + self.window].T)
+        return {p: torch.from_numpy(np.stack(v).astype(np.float32)) for p, v in out.items()}
+
+
+def fit_normalizer(motions: list[G1Motion]) -> Normalizer:
+    feats = [motion_features(m) for m in motions]
+    norm = Normalizer()
+    for p in PARTS:
+        x = np.concatenate([f[p] for f in feats])
+        norm.mean[p] = x.mean(0).astype(np.float32)
+        norm.std[p] = np.maximum(x.std(0), 1e-3).astype(np.float32)
+    return norm
+
+
+def train_rvq(motions: list[G1Motion], out: Path, cfg: RVQTrainConfig = RVQTrainConfig(),
+              model_cfg: RVQConfig = RVQConfig(), progress=None, sources: str = ""
+              ) -> MotionTokenizer:  # fmt: skip
+    """Train (or resume) a tokenizer on `motions`; returns the trained model."""
+    torch.manual_seed(cfg.seed)
+    out = Path(out)
+    log_path = out.with_suffix(".log.jsonl")
+    state_path = out.with_suffix(".state.pt")
+    step = 0
+    if out.is_file():
+        model, meta = MotionTokenizer.load(out)
+        model.train()
+        step = int(meta.get("step", 0))
+    else:
+        model = MotionTokenizer(model_cfg, fit_normalizer(motions))
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-4)
+    if state_path.is_file() and step:
+        opt.load_state_dict(torch.load(state_path, weights_only=True)["optimizer"])
+    sampler = WindowSampler(motions, cfg.window, model.normalizer, cfg.seed + step)
+    dhash = data_hash(motions)
+    last_save = time.time()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with log_path.open("a") as log:
+        while step < cfg.steps:
+            lr = cfg.lr * 0.5 * (1 + np.cos(np.pi * step / cfg.steps))  # cosine decay
+            for g in opt.param_groups:
+                g["lr"] = lr
+            batch = sampler.batch(cfg.batch)
+            loss = torch.zeros(())
+            rec = {"step": step + 1, "lr": lr}
+            for p in PARTS:
+                y, codes, commit = model.parts[p](batch[p])
+                terms = reconstruction_losses(batch[p], y)
+                part_loss = (terms["recon"] + cfg.w_vel * terms["vel"] + cfg.w_acc * terms["acc"]
+                             + model.cfg.commitment * commit)  # fmt: skip
+                loss = loss + part_loss
+                rec[f"{p}_recon"] = float(terms["recon"].detach())
+                rec[f"{p}_perplexity0"] = perplexity(codes[:, 0], model.cfg.codes)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+            step += 1
+            rec["loss"] = float(loss.detach())
+            if step % 10 == 0 or step == cfg.steps:
+                log.write(json.dumps(rec) + "\n")
+                log.flush()
+            if progress is not None:
+                progress(rec)
+            if time.time() - last_save > 60 * cfg.checkpoint_minutes or step == cfg.steps:
+                _save(model, opt, out, state_path, step, cfg, dhash, sources)
+                last_save = time.time()
+    plot_rvq_log(log_path, out.with_suffix(".png"))
+    model.eval()
+    return model
+
+
+def _save(model, opt, out, state_path, step, cfg, dhash, sources) -> None:
+    model.save(out, {"step": step, "train_config": asdict(cfg), "data_hash": dhash,
+                     "data": sources})  # fmt: skip
+    torch.save({"optimizer": opt.state_dict()}, state_path)
+
+
+def perplexity(codes: torch.Tensor, n: int) -> float:
+    counts = torch.bincount(codes.reshape(-1), minlength=n).float()
+    p = counts / counts.sum()
+    return float(torch.exp(-(p[p > 0] * p[p > 0].log()).sum()))
+
+
+def plot_rvq_log(log_path: Path, out: Path) -> Path | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(x) for x in Path(log_path).read_text().splitlines() if x]
+    if not rows:
+        return None
+    steps = [r["step"] for r in rows]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    for p in PARTS:
+        ax[0].semilogy(steps, [r[f"{p}_recon"] for r in rows], label=p)
+        ax[1].plot(steps, [r[f"{p}_perplexity0"] for r in rows], label=p)
+    ax[0].set_title("reconstruction loss (normalized features)")
+    ax[1].set_title("level-0 codebook perplexity")
+    for a in ax:
+        a.set_xlabel("step")
+        a.legend()
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def evaluate(model: MotionTokenizer, motions: list[G1Motion]) -> dict:
+    """Held-out reconstruction RMSE per joint, root height RMSE, code usage, speed."""
+    from control.joints import G1_JOINTS
+
+    sq = np.zeros(29)
+    root_sq = 0.0
+    frames = 0
+    counts = {p: np.zeros((model.cfg.levels, model.cfg.codes)) for p in PARTS}
+    t_motion, t_wall = 0.0, 0.0
+    for m in motions:
+        t0 = time.perf_counter()
+        codes = model.encode(m)
+        rec = model.decode(codes, frames=m.num_frames, start_pos=m.root_pos[0],
+                           start_quat=m.root_quat[0])  # fmt: skip
+        t_wall += time.perf_counter() - t0
+        t_motion += m.duration
+        sq += ((rec.joint_pos - m.joint_pos) ** 2).sum(0)
+        root_sq += float(((rec.root_pos[:, 2] - m.root_pos[:, 2]) ** 2).sum())
+        frames += m.num_frames
+        for p in PARTS:
+            for lv in range(model.cfg.levels):
+                counts[p][lv] += np.bincount(codes[p][lv], minlength=model.cfg.codes)
+    rmse = np.sqrt(sq / frames)
+    ppl, dead = [], []
+    for lv in range(model.cfg.levels):
+        c = counts["body"][lv] + counts["arms"][lv]
+        q = c / c.sum()
+        nz = q[q > 0]
+        ppl.append(float(np.exp(-(nz * np.log(nz)).sum())))
+        dead.append(float(np.mean(c == 0)))
+    return {
+        "clips": len(motions),
+        "rmse_mean": round(float(rmse.mean()), 5),
+        "rmse_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, rmse)},
+        "root_height_rmse": round(float(np.sqrt(root_sq / frames)), 5),
+        "perplexity_per_level": [round(x, 1) for x in ppl],
+        "dead_codes_pct": round(100 * float(np.mean(dead)), 2),
+        "rtf": round(t_motion / max(t_wall, 1e-9), 1),
+    }
