@@ -21,7 +21,8 @@ World frame conversion (DESIGN.md: z up, x forward, metres):
 - up axis `"y"` (the BVH convention): world (x, y, z) = file (z, x, y), a proper rotation that
   takes file +Y to world +Z and file +Z (where Y-up characters usually face) to world +X;
 - up axis `"z"`: file axes are kept;
-- `"auto"`: the axis, of y and z, along which the body is tallest (see `detect_up_axis`).
+- `"auto"`: the axis, of y and z, from the feet to the head (joints found by name), else the one
+  along which the body is tallest (see `detect_up_axis`).
 Units: `"m"`, `"cm"`, `"mm"`, a number (metres per file unit) or `"auto"`, which reads the size of
 the zero pose: under 5 units is metres, under 500 centimetres, else millimetres.
 """
@@ -116,9 +117,9 @@ class BVH:
     def num_frames(self) -> int:
         return self.values.shape[0]
 
-    def local_transforms(self) -> tuple[np.ndarray, np.ndarray]:
+    def local_transforms(self, joints: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Per-frame local rotations (T,J,3,3) and translations (T,J,3), file units."""
-        return local_transforms(self.skeleton, self.values)
+        return local_transforms(self.skeleton, self.values, joints)
 
     def unit_scale(self, units: str | float = "auto") -> float:
         return unit_scale(self.skeleton, units)
@@ -127,7 +128,11 @@ class BVH:
         """World joint positions (metres) and orientations per frame; see module docstring."""
         rot, trans = self.local_transforms()
         pos, glob = forward_kinematics(self.skeleton, rot, trans)
-        axis = detect_up_axis(pos) if up == "auto" else up
+        if up == "auto":
+            top, bottom = _head_and_feet(self.skeleton.names)
+            axis = detect_up_axis(pos, top, bottom)
+        else:
+            axis = up
         return to_world(pos, glob, axis, self.unit_scale(units), self.skeleton.names)
 
 
@@ -239,10 +244,28 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 # ----------------------------------------------------------------------------- kinematics
 
 
-def local_transforms(skeleton: Skeleton, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Local rotations (T,J,3,3) and translations (T,J,3) from channel values (T,C)."""
+def with_ancestors(skeleton: Skeleton, joints) -> np.ndarray:
+    """Sorted joint indices of `joints` and all their ancestors (what FK of them needs)."""
+    keep = set()
+    for j in joints:
+        j = int(j)
+        while j >= 0 and j not in keep:
+            keep.add(j)
+            j = int(skeleton.parents[j])
+    return np.array(sorted(keep), dtype=int)
+
+
+def local_transforms(
+    skeleton: Skeleton, values: np.ndarray, joints: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame local rotations (T,J,3,3) and translations (T,J,3), file units.
+
+    joints: only these (ancestor-closed, see `with_ancestors`) are computed, others stay
+    identity; retargeting skips the 30 finger joints of a SeG skeleton this way.
+    """
     t = values.shape[0]
     nj = skeleton.num_joints
+    sel = np.arange(nj) if joints is None else np.asarray(joints, dtype=int)
     trans = np.broadcast_to(skeleton.offsets, (t, nj, 3)).copy()
     # Every joint's rotation as a product of up to three elementary rotations; a missing one
     # points at an extra zero column (identity).
@@ -251,9 +274,9 @@ def local_transforms(skeleton: Skeleton, values: np.ndarray) -> tuple[np.ndarray
     cols = np.full((nj, 3), zero_col)
     axes = np.zeros((nj, 3), dtype=int)
     start = skeleton.channel_start()
-    for j, chans in enumerate(skeleton.channels):
+    for j in sel:
         k = 0
-        for c, name in enumerate(chans):
+        for c, name in enumerate(skeleton.channels[j]):
             col = start[j] + c
             if name.endswith("position"):
                 trans[:, j, _AXIS[name[0]]] = values[:, col]
@@ -263,28 +286,39 @@ def local_transforms(skeleton: Skeleton, values: np.ndarray) -> tuple[np.ndarray
                 cols[j, k], axes[j, k] = col, _AXIS[name[0]]
                 k += 1
     rot = np.broadcast_to(np.eye(3), (t, nj, 3, 3)).copy()
+    part = np.broadcast_to(np.eye(3), (t, len(sel), 3, 3)).copy()
     for k in range(3):
-        step = np.empty((t, nj, 3, 3))
+        step = np.empty((t, len(sel), 3, 3))
         for axis in range(3):
-            sel = axes[:, k] == axis
-            if sel.any():
-                step[:, sel] = axis_rotation(axis, angles[:, cols[sel, k]])
-        rot = rot @ step
+            mask = axes[sel, k] == axis
+            if mask.any():
+                step[:, mask] = axis_rotation(axis, angles[:, cols[sel[mask], k]])
+        part = part @ step
+    rot[:, sel] = part
     return rot, trans
 
 
 def forward_kinematics(
-    skeleton: Skeleton, local_rot: np.ndarray, local_trans: np.ndarray
+    skeleton: Skeleton,
+    local_rot: np.ndarray,
+    local_trans: np.ndarray,
+    joints: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Global positions (T,J,3) and rotations (T,J,3,3) in the file frame and units."""
+    """Global positions (T,J,3) and rotations (T,J,3,3) in the file frame and units.
+
+    joints: compute only these (ancestor-closed); the others are left as NaN.
+    """
     t, nj = local_rot.shape[:2]
-    pos = np.empty((t, nj, 3))
-    rot = np.empty((t, nj, 3, 3))
+    sel = range(nj) if joints is None else [int(j) for j in joints]
+    pos = np.full((t, nj, 3), np.nan)
+    rot = np.full((t, nj, 3, 3), np.nan)
     parents = skeleton.parents
-    pos[:, 0] = local_trans[:, 0]
-    rot[:, 0] = local_rot[:, 0]
-    for j in range(1, nj):
+    for j in sel:
         p = parents[j]
+        if p < 0:
+            pos[:, j] = local_trans[:, j]
+            rot[:, j] = local_rot[:, j]
+            continue
         rot[:, j] = rot[:, p] @ local_rot[:, j]
         pos[:, j] = pos[:, p] + np.einsum("tij,tj->ti", rot[:, p], local_trans[:, j])
     return pos, rot
@@ -315,9 +349,9 @@ def detect_up_axis(
 ) -> str:
     """'y' or 'z': the file axis along which the body is tallest, over sampled frames.
 
-    With top/bottom joint indices (e.g. head and feet) the axis of their median difference is
-    used; otherwise the bounding-box extent of all joints (arms in a T-pose lie along x in both
-    conventions, so y vs z is decided by height).
+    With top/bottom joint indices (e.g. head and feet; `BVH.fk` finds them by name) the axis of
+    their median difference is used; otherwise the median bounding-box extent of all joints,
+    which a T-pose with the arms along y or z can fool.
     """
     frames = positions[:: max(1, len(positions) // 50)]
     if top and bottom:
@@ -325,6 +359,15 @@ def detect_up_axis(
         return "y" if abs(d[1]) >= abs(d[2]) else "z"
     extent = np.median(frames.max(1) - frames.min(1), axis=0)
     return "y" if extent[1] >= extent[2] else "z"
+
+
+def _head_and_feet(names: tuple[str, ...]) -> tuple[list[int], list[int]]:
+    """Joints named like a head and like feet, for telling the up axis of a humanoid."""
+    low = [n.rsplit(":", 1)[-1].lower() for n in names]
+    top = [i for i, n in enumerate(low) if "head" in n and "end" not in n][:1]
+    bottom = [i for i, n in enumerate(low) if any(k in n for k in ("foot", "ankle", "toe"))
+              and "end" not in n]  # fmt: skip
+    return top, bottom
 
 
 def unit_scale(skeleton: Skeleton, units: str | float = "auto") -> float:

@@ -60,6 +60,7 @@ from gesture.bvh import (
     matrix_to_quat,
     quat_to_matrix,
     unit_scale,
+    with_ancestors,
 )
 from gesture.bvh import _UP_CONVERSION as UP_CONVERSION
 from gesture.motion import REFERENCE_FPS, G1Motion
@@ -569,7 +570,7 @@ class RetargetConfig:
     up: str = "auto"  # file up axis: y, z or auto
     units: str | float = "auto"  # m, cm, mm, metres per unit, or auto
     align_heading: bool = True  # start at the origin facing +x
-    max_iters: int = 4  # IK iterations per stage per frame
+    max_iters: int = 1  # IK iterations per stage per frame (warm-started; see module doc)
     first_frame_iters: int = 80  # the first frame starts from the home pose
     tol: float = 1e-3  # stop a stage when its error improves by less than this (m / rad)
     damping: float = 0.5  # mink solve_ik Levenberg-Marquardt damping
@@ -627,6 +628,7 @@ class _Human:
     delta: dict[str, np.ndarray]  # role -> (T,3,3) rotation from the canonical T-pose
     hip_center: np.ndarray  # (T,3) m
     foot: dict[str, np.ndarray]  # l/r -> (T,3,3) robot foot orientation target
+    contact: np.ndarray  # (T,2) the human's left/right foot is planted
     leg_length: float  # m
     height: float  # m
     # per side l/r: whether the arm's twist is known (its elbow bends in the clip, or the file's
@@ -645,10 +647,11 @@ def _rest_rotations(
 
     Top-down, starting from the zero pose: hips and chest are squared up (left/right children
     along +y, the spine up); every limb bone is turned by the smallest rotation to its T-pose
-    direction, so a limb's twist is inherited from its parent. An upper arm whose elbow hinge
-    axis was measured in the clip (`hinges`, in the joint's local frame) is then twisted about
-    its bone so that the hinge is vertical, as the G1's elbow axis is in its T-pose: this fixes
-    the arm's twist even when the zero pose is no T-pose (LAFAN1-style joint frames).
+    direction, so a limb's twist is inherited from its parent. An upper arm or thigh whose
+    elbow / knee hinge axis was measured in the clip (`hinges`) is then twisted about its bone
+    so that the hinge lies as the G1's does in its T-pose (elbow axis vertical, knee axis
+    lateral): this fixes the limb's twist even when the zero pose is no T-pose (LAFAN1-style
+    joint frames).
     """
     nj = skeleton.num_joints
     parents = skeleton.parents
@@ -703,10 +706,8 @@ def _rest_rotations(
             continue
         turn(j, _align(end - x[j], direction))
         if role in hinges:
-            # Palms-down T-pose: flexion swings the forearm forward, so the hinge
-            # (upper arm x forearm) is -z on the left and +z on the right.
-            want = np.array([0.0, 0.0, -direction[1]])
-            have = w[j] @ hinges[role]
+            local_axis, want = hinges[role]
+            have = w[j] @ local_axis
             have = have - (have @ direction) * direction
             if np.linalg.norm(have) > 1e-6:
                 angle = math.atan2(direction @ np.cross(have, want), have @ want)
@@ -728,30 +729,96 @@ def _foot_slope(pos: np.ndarray, roles: dict[str, int]) -> float:
     return float(np.clip(np.median(lower), 0.0, math.radians(45.0)))
 
 
-def _elbow_hinges(pos: np.ndarray, rot: np.ndarray, roles: dict[str, int]) -> dict:
-    """Elbow flexion axis of each upper arm in its local frame, where the clip bends it.
+def _hinges(pos: np.ndarray, rot: np.ndarray, roles: dict[str, int]) -> dict:
+    """Elbow and knee flexion axes in the upper arm's / thigh's local frame, where they bend.
 
-    The normal of the shoulder-elbow-wrist plane, averaged in the upper arm's frame weighted
-    by the bend (sin of the angle); None-free dict with only the arms bent enough (mean sin
-    >= 0.1 and consistent direction), since a straight arm says nothing about its hinge.
+    The normal of the shoulder-elbow-wrist (hip-knee-ankle) plane, averaged in the parent
+    segment's frame weighted by the bend (sin of the angle); only limbs bent enough (mean sin
+    >= 0.1, consistent direction) are listed, since a straight limb says nothing of its hinge.
+    Values: (axis in the joint's local frame, the axis it must have in the canonical T-pose).
     """
     out = {}
     for s in ("l", "r"):
-        ua, fa, hand = roles[f"{s}_upper_arm"], roles[f"{s}_forearm"], roles[f"{s}_hand"]
-        c = np.cross(_unit(pos[:, fa] - pos[:, ua]), _unit(pos[:, hand] - pos[:, fa]))
-        local = np.einsum("tji,tj->ti", rot[:, ua], c)  # R^T c per frame
-        total = local.sum(axis=0)
-        strength = np.linalg.norm(total) / len(local)
-        consistency = np.linalg.norm(total) / max(np.linalg.norm(local, axis=1).sum(), 1e-12)
-        if strength >= 0.1 and consistency >= 0.6:
-            out[f"{s}_upper_arm"] = total / np.linalg.norm(total)
+        # palms-down T-pose: elbow flexion swings the forearm forward, so the hinge (upper arm
+        # x forearm) is -z on the left and +z on the right; knees flex backwards: +y
+        limbs = (("upper_arm", "forearm", "hand", np.array([0.0, 0.0, -1.0 if s == "l" else 1.0])),
+                 ("thigh", "shank", "foot", np.array([0.0, 1.0, 0.0])))  # fmt: skip
+        for a, b, c, want in limbs:
+            ja, jb, jc = roles[f"{s}_{a}"], roles[f"{s}_{b}"], roles[f"{s}_{c}"]
+            n = np.cross(_unit(pos[:, jb] - pos[:, ja]), _unit(pos[:, jc] - pos[:, jb]))
+            local = np.einsum("tji,tj->ti", rot[:, ja], n)  # R^T n per frame
+            total = local.sum(axis=0)
+            strength = np.linalg.norm(total) / len(local)
+            consistency = np.linalg.norm(total) / max(np.linalg.norm(local, axis=1).sum(), 1e-12)
+            if strength >= 0.1 and consistency >= 0.6:
+                out[f"{s}_{a}"] = (total / np.linalg.norm(total), want)
+    return out
+
+
+def _foot_contacts(pos: np.ndarray, roles: dict[str, int], fps: float) -> np.ndarray:
+    """(T,2) frames where each human foot is planted: near the clip's floor and nearly still.
+
+    pos: world positions in metres. A foot is planted while its lowest point (ankle or toe) is
+    within 3 cm of the lowest the feet get in the clip and it moves slower than 0.25 m/s;
+    blips shorter than 4 frames are dropped.
+    """
+    lows, speeds = [], []
+    for s in ("l", "r"):
+        pts = [roles[f"{s}_foot"]] + ([roles[f"{s}_toe"]] if f"{s}_toe" in roles else [])
+        low = pos[:, pts, 2].min(axis=1)
+        xy = pos[:, pts, :2].mean(axis=1)
+        v = np.zeros(len(xy))
+        if len(xy) > 1:
+            v[1:] = np.linalg.norm(np.diff(xy, axis=0), axis=1) * fps
+            v[0] = v[1]
+        lows.append(low)
+        speeds.append(v)
+    floor = np.percentile(np.minimum(lows[0], lows[1]), 5)
+    contact = np.stack([(lo - floor < 0.03) & (v < 0.25) for lo, v in zip(lows, speeds)], 1)
+    for i in range(2):
+        _drop_short(contact[:, i], 4)
+    return contact
+
+
+def _segments(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) runs of True."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return list(zip(edges[::2], edges[1::2]))
+
+
+def _drop_short(mask: np.ndarray, length: int) -> None:
+    for a, b in _segments(mask):
+        if b - a < length:
+            mask[a:b] = False
+
+
+def _lock(target: np.ndarray, contact: np.ndarray, blend: int = 4) -> np.ndarray:
+    """Foot targets (T,3) held in place on the ground plane while the human foot is planted.
+
+    The scaled human's planted foot drifts a little (the G1's thigh:shank ratio and hip width
+    differ from the performer's); holding its horizontal position at the mean over the contact
+    removes that slide (height is left to the legs: holding it too makes the stance ends
+    unreachable). Each hold blends in and out over `blend` frames so the foot never jumps.
+    """
+    out = target.copy()
+    t = len(target)
+    for a, b in _segments(contact):
+        anchor = target[a:b, :2].mean(axis=0)
+        out[a:b, :2] = anchor
+        for k in range(1, blend + 1):  # ease from the free path into the hold and back out
+            w = 1.0 - k / (blend + 1)
+            if a - k >= 0 and not contact[a - k]:
+                out[a - k, :2] = w * anchor + (1 - w) * target[a - k, :2]
+            if b - 1 + k < t and not contact[b - 1 + k]:
+                out[b - 1 + k, :2] = w * anchor + (1 - w) * target[b - 1 + k, :2]
     return out
 
 
 def _human(bvh: BVH, roles: dict[str, int], preset: SkeletonPreset, config: RetargetConfig):
     sk = bvh.skeleton
-    rot, trans = bvh.local_transforms()
-    pos_f, rot_f = forward_kinematics(sk, rot, trans)
+    needed = with_ancestors(sk, roles.values())  # fingers and end sites are not needed
+    rot, trans = bvh.local_transforms(needed)
+    pos_f, rot_f = forward_kinematics(sk, rot, trans, needed)
     up = config.up if config.up != "auto" else preset.up
     if up == "auto":
         top = [roles[k] for k in ("head", "neck", "chest") if k in roles][:1]
@@ -760,7 +827,7 @@ def _human(bvh: BVH, roles: dict[str, int], preset: SkeletonPreset, config: Reta
     pos = pos_f @ conv.T  # file units, world axes
     glob = conv @ rot_f
     slope = _foot_slope(pos, roles)
-    hinges = _elbow_hinges(pos_f, rot_f, roles)
+    hinges = _hinges(pos_f, rot_f, roles)
     rest, tpose = _rest_rotations(sk, conv, roles, slope, hinges)
     twist_known = {}
     for s in ("l", "r"):
@@ -788,6 +855,7 @@ def _human(bvh: BVH, roles: dict[str, int], preset: SkeletonPreset, config: Reta
         offset = np.array([hip_center[0, 0], hip_center[0, 1], 0.0])
         pos = pos - offset
         hip_center = hip_center - offset
+    contact = _foot_contacts(pos, roles, bvh.fps)
     foot = {}
     for side in ("l", "r"):
         if f"{side}_toe" in roles:
@@ -805,6 +873,7 @@ def _human(bvh: BVH, roles: dict[str, int], preset: SkeletonPreset, config: Reta
         delta=delta,
         hip_center=hip_center,
         foot=foot,
+        contact=contact,
         leg_length=float(np.mean(legs)) * scale,
         height=stature * scale,
         twist_known=twist_known,
@@ -850,6 +919,10 @@ def _targets(human: _Human, robot: _Robot) -> tuple[np.ndarray, np.ndarray, np.n
             pts[f"{side}_ankle_roll_link"] = ankle + _apply(
                 human.foot[s], p[f"{side}_foot"] - p[f"{side}_ankle"])  # fmt: skip
     pts["torso_link"] = torso
+    if not robot.upper_body:
+        for i, side in enumerate(("left", "right")):
+            key = f"{side}_ankle_roll_link"
+            pts[key] = _lock(pts[key], human.contact[:, i])
     pos = np.empty((t, len(robot.keys), 3))
     rot = np.empty((t, len(robot.keys), 3, 3))
     for k, key in enumerate(robot.keys):
@@ -879,8 +952,11 @@ class _KeyBodyTask(mink.FrameTask):
         self._model = model
         self._id = model.body(body).id
         self._jac_world = np.zeros((6, model.nv))
-        self._jac_local = np.zeros((6, model.nv))
         self._weighted_jac = np.zeros((6, model.nv))
+        self._mix = np.zeros((6, 6))
+        # costs are fixed after construction: fold them into the per-call products
+        self._neg_cost_col = -self.cost[:, None]
+        self._neg_gain_cost = -self.gain * self.cost
         self.transform_target_to_world = mink.SE3(np.array([1.0, 0, 0, 0, 0, 0, 0]))
 
     def set_pose(self, wxyz_xyz: np.ndarray) -> None:
@@ -893,18 +969,40 @@ class _KeyBodyTask(mink.FrameTask):
         xmat = data.xmat[self._id]
         jw = self._jac_world
         mujoco.mj_jacBody(self._model, data, jw[:3], jw[3:], self._id)
-        rt = xmat.reshape(3, 3).T
-        jl = self._jac_local
-        np.matmul(rt, jw[:3], out=jl[:3])
-        np.matmul(rt, jw[3:], out=jl[3:])
         frame = _lie_native.xmat_xpos_to_wxyz_xyz(xmat, data.xpos[self._id])
         target = self.transform_target_to_world.wxyz_xyz
-        error = _lie_native.se3_rminus(target, frame)
+        jlog = _lie_native.se3_jlog(_lie_native.se3_inverse_multiply(target, frame))
+        # FrameTask's -jlog @ [R^T Jp; R^T Jr], with the rotation folded into the 6x6 first
+        rot = xmat.reshape(3, 3)
+        mix = self._mix
+        np.matmul(jlog[:, :3], rot.T, out=mix[:, :3])
+        np.matmul(jlog[:, 3:], rot.T, out=mix[:, 3:])
+        mix *= self._neg_cost_col
         wj = self._weighted_jac
-        np.matmul(_lie_native.se3_jlog(_lie_native.se3_inverse_multiply(target, frame)), jl,
-                  out=wj)  # fmt: skip
-        wj *= -self.cost[:, None]
-        return wj, self.cost * (-self.gain * error), 0.0
+        np.matmul(mix, jw, out=wj)
+        return wj, self._neg_gain_cost * _lie_native.se3_rminus(target, frame), 0.0
+
+
+class _Configuration(mink.Configuration):
+    """mink Configuration without the per-solve limit check.
+
+    solve_ik calls check_limits on every solve and, with safety_break off, only logs;
+    ConfigurationLimit keeps every iterate inside the ranges already, so the check is skipped.
+    """
+
+    def check_limits(self, tol: float = 1e-6, safety_break: bool = True) -> None:
+        return None
+
+
+class _VelocityLimit(mink.VelocityLimit):
+    """mink VelocityLimit whose constant (G, h) is built once per time step, not per solve."""
+
+    _cached: tuple[float, mink.Constraint] | None = None
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float):
+        if self._cached is None or self._cached[0] != dt:
+            self._cached = (dt, super().compute_qp_inequalities(configuration, dt))
+        return self._cached[1]
 
 
 class _CollisionLimit(mink.CollisionAvoidanceLimit):
@@ -937,7 +1035,7 @@ class _Solver:
         self.robot = robot
         self.config = config
         model = robot.model
-        self.cfg = mink.Configuration(model)
+        self.cfg = _Configuration(model)
         self.stages: list[_Stage] = []
         for stage in (1, 2):
             tasks, keys, pos_k, ori_k = [], [], [], []
@@ -959,7 +1057,7 @@ class _Solver:
                                       ids[ori_k], np.array(ori_k, int)))  # fmt: skip
         self.limits: list[mink.Limit] = [
             mink.ConfigurationLimit(model),
-            mink.VelocityLimit(model, {n: config.velocity_limit for n in robot.dof_names}),
+            _VelocityLimit(model, {n: config.velocity_limit for n in robot.dof_names}),
         ]
         self.collision_limit = None
         if config.avoid_self_collision:

@@ -398,3 +398,57 @@ def gesture_clip(spec: SkeletonSpec, seconds: float = 4.0, fps: float = 60.0, se
         rot[r[f"{side}_shank"]] = align(np.einsum("tij,j->ti", yaw, down), shank_dir) @ yaw
         rot[r[f"{side}_foot"]] = np.broadcast_to(np.eye(3), (n, 3, 3))
     return root, rot
+
+
+def renamed(spec: SkeletonSpec, names: dict[str, str], prefix: str = "") -> SkeletonSpec:
+    """The same skeleton with joints renamed (names maps old -> new; prefix is prepended to
+    every joint, like Mixamo's `mixamorig:`)."""
+
+    def new(n: str | None) -> str | None:
+        if n is None:
+            return None
+        if n.endswith("_End"):
+            return new(n[: -len("_End")]) + "_End"
+        return prefix + names.get(n, n)
+
+    joints = tuple((new(n), new(p), pos) for n, p, pos in spec.joints)
+    roles = {k: new(v) for k, v in spec.roles.items()}
+    return SkeletonSpec(**{**spec.__dict__, "joints": joints, "roles": roles})
+
+
+def walk_clip(spec: SkeletonSpec, seconds: float = 4.0, fps: float = 60.0, speed: float = 0.7):
+    """A straight walk along +x: planted stance feet, swinging feet lifted 8 cm, arms swinging
+    against the legs, a small vertical bob. Returns (root_pos, rotations) for write_motion."""
+    n = int(round(seconds * fps)) + 1
+    t = np.arange(n) / fps
+    r = spec.roles
+    built = build(spec)
+    tp = {name: built.tpose[i] for i, name in enumerate(built.skeleton.names)}
+    stride = 1.1  # s per full gait cycle (two steps)
+    step = speed * stride  # one foot's travel per cycle
+    phase = (t / stride) % 1.0
+    root = np.stack([speed * t, np.zeros(n), 0.92 + 0.01 * np.cos(4 * np.pi * t / stride)], 1)
+    rot: dict[str, np.ndarray] = {}
+    for side, s, offset in (("l", 1.0, 0.0), ("r", -1.0, 0.5)):
+        ph = (phase + offset) % 1.0
+        cycle = np.floor(t / stride + offset)
+        swing = ph > 0.6  # 60 % stance, 40 % swing
+        u = np.clip((ph - 0.6) / 0.4, 0, 1)
+        # stance: the foot stays where it landed, under the hip at mid-stance (phase 0.3 of
+        # its cycle); swing: it travels one cycle's distance forward
+        x = (cycle - offset + 0.3 + np.where(swing, u * u * (3 - 2 * u), 0.0)) * step
+        ankle = np.stack([x, np.full(n, 0.09 * s), 0.08 + 0.08 * np.sin(np.pi * u) * swing], 1)
+        hip_off = tp[r[f"{side}_thigh"]] - tp[r["hips"]]
+        hip = root + hip_off
+        l1 = float(np.linalg.norm(tp[r[f"{side}_shank"]] - tp[r[f"{side}_thigh"]]))
+        l2 = float(np.linalg.norm(tp[r[f"{side}_foot"]] - tp[r[f"{side}_shank"]]))
+        fwd = np.tile([1.0, 0.0, 0.0], (n, 1))
+        thigh_dir, shank_dir = _leg_ik(hip, ankle, l1, l2, fwd)
+        down = np.tile([0.0, 0.0, -1.0], (n, 1))
+        rot[r[f"{side}_thigh"]] = align(down, thigh_dir)
+        rot[r[f"{side}_shank"]] = align(down, shank_dir)
+        rot[r[f"{side}_foot"]] = np.broadcast_to(np.eye(3), (n, 3, 3))
+        swing_arm = -25.0 * np.sin(2 * np.pi * (ph - 0.3))  # opposite to the same-side leg
+        rot.update(arm_rotations(spec, side, flexion_deg=swing_arm, abduction_deg=8.0,
+                                 elbow_deg=20.0 + 10.0 * np.sin(2 * np.pi * ph), frames=n))
+    return root, rot
