@@ -143,7 +143,7 @@ def library_clips() -> list[Clip]:
     except (ImportError, UserError) as exc:
         warnings.warn(f"tracker clips: no built-in gesture library ({exc})", stacklevel=2)
         return []
-    return [Clip(f"library/{e.label}", e.clip.resample(REFERENCE_FPS), "library") for e in lib]
+    return [Clip(f"library/{e.name}", e.motion.resample(REFERENCE_FPS), "library") for e in lib]
 
 
 def user_clips(directory: Path, held_out: bool) -> list[Clip]:

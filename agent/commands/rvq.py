@@ -50,7 +50,7 @@ def _library_motions() -> list:
     from gesture.library import load_library
     from gesture.motion import REFERENCE_FPS
 
-    return [e.clip.resample(REFERENCE_FPS) for e in load_library()]
+    return [e.motion.resample(REFERENCE_FPS) for e in load_library()]
 
 
 def train_rvq_cmd(
