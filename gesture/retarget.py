@@ -6,24 +6,34 @@ Pipeline for one clip (`retarget_bvh`):
    BEAT/ZEGGS, CMU) chosen automatically, or by a user TOML file (`load_preset`).
 2. Rest-pose alignment, computed, never hand-tuned: the skeleton's zero pose is turned into a
    canonical T-pose (hips and chest squared up from their left/right children, every limb bone
-   turned by the smallest rotation to point sideways / down / forward) and the G1 is put in the
-   same T-pose (shoulder roll +-90 deg, elbows straight). Each key body's rotation offset is then
-   `W_rest^T @ R_robot_tpose`: a frame's target orientation is `G(t) @ W_rest^T @ R_robot_tpose`,
-   the human body's rotation away from the T-pose applied to the robot body. Joint-frame
-   conventions (LAFAN1's bones along local x, SeG's world-aligned frames) cancel out.
-3. Scaling, non-uniform and local: each target point is reached through the G1's own segment
-   vectors (pelvis->hip->knee->ankle, pelvis->waist->shoulder->elbow->wrist->hand) turned by the
-   human segment's rotation, i.e. every human bone is scaled to the G1's length of that bone.
-   The root translation gets one uniform scale, G1 leg length / human leg length (so steps keep
-   their proportion to the legs). Units therefore cancel: a cm and a m file give the same motion.
-4. Two-stage differential IK with mink: `FrameTask`s per key body, `solve_ik` with daqp,
-   damping, joint-range (`ConfigurationLimit`) and velocity (`VelocityLimit`, 3*pi rad/s) limits,
-   warm start from the previous frame; stage 1 orientations + hands/feet positions, stage 2 all
-   key bodies; each stage iterates until its error improves by less than `tol`. A frame that ends
-   in self-collision is solved again with mink's `CollisionAvoidanceLimit` on the arm/body pairs.
-5. Per-clip ground correction from the feet (the lowest sole point over the clip touches z=0),
-   optional Gaussian smoothing, quality metrics, resampling to `output_fps` (50 by default; the
-   IK runs at the source frame rate and the metrics are measured there).
+   turned by the smallest rotation to point sideways / down / forward), and where the clip bends
+   an elbow or knee, that limb's twist is set from the measured hinge axis so it lies as the
+   G1's does. The G1 is put in the same T-pose (shoulder roll +-90 deg, elbows straight). A key
+   body's target orientation is then `G(t) @ W_rest^T @ R_robot_tpose`: the human segment's
+   rotation away from the T-pose applied to the robot body, so joint-frame conventions (LAFAN1's
+   bones along local x, SeG's world-aligned frames) cancel out. An arm whose twist the clip
+   cannot tell (never bent, and a zero pose unlike the T-pose) gets no cost on its twist axis.
+3. Scaling, non-uniform and local: each target point is reached through the G1's own segments
+   (pelvis->hip->knee->ankle->foot, pelvis->waist->shoulder->elbow->wrist->hand, turning about
+   the least-squares pivot of each of its non-spherical joint groups) rotated like the human
+   segment, i.e. every human bone is scaled to the G1's length of that bone. The root
+   translation gets one uniform scale, G1 leg length / human leg length (steps keep their
+   proportion to the legs). Units cancel: a cm and a m file give the same motion. While a human
+   foot is planted (low and still) its target is held in place, which removes the drift that
+   the G1's other leg proportions would add.
+4. Two-stage differential IK with mink: a `FrameTask` per key body (a subclass computing the
+   same residual faster), `solve_ik` with daqp and damping, joint-range (`ConfigurationLimit`)
+   and velocity (`VelocityLimit`, 3*pi rad/s) limits, warm start from the previous frame
+   (extrapolated at its velocity); stage 1 orientations + hands/feet positions, stage 2 all key
+   bodies. The first frame iterates each stage until its error improves by less than `tol`;
+   later frames take `max_iters` steps per stage (1 by default: from the warm start a second
+   step changed hand error by 0.07 mm on the test clips and cost half again the time; GMR
+   allows up to 10). A frame that ends in self-collision is solved again from the previous
+   pose with mink's `CollisionAvoidanceLimit` (arm links vs torso/pelvis/thighs and each other).
+5. Per-clip ground correction from the feet (the lowest sole point over the clip, median-
+   filtered over 5 frames, touches z=0), optional Gaussian smoothing, quality metrics,
+   resampling to `output_fps` (50 by default; the IK runs at the source frame rate and the
+   metrics are measured there, jitter at 50 fps).
 
 Upper-body mode (`upper_body=True`) keeps the legs at `home_pose()` and the pelvis at the home
 stance height, upright, with the first frame's heading; only the waist and arms are solved, on a
@@ -592,14 +602,14 @@ class RetargetConfig:
 
 @dataclass
 class RetargetMetrics:
-    """Quality of one retargeted clip (measured at the source frame rate)."""
+    """Quality of one retargeted clip (measured at the source frame rate, jitter at 50 fps)."""
 
     foot_slide_mm: float  # horizontal foot travel per frame while the foot is on the ground
     penetration_mm: float  # deepest sole point below the floor
     self_collision_frames_pct: float  # frames with any robot-robot MuJoCo contact
     limit_violations: int  # joint values (frame x joint) outside the model's ranges
     keybody_err_mm: float  # hands vs the scaled human targets, mean over frames and hands
-    jitter: float  # mean |joint acceleration|, rad/s^2
+    jitter: float  # mean |joint acceleration| (rad/s^2) at 50 fps, comparable across sources
     frames: int = 0
 
     def as_dict(self) -> dict[str, float]:
@@ -953,7 +963,6 @@ class _KeyBodyTask(mink.FrameTask):
         self._id = model.body(body).id
         self._jac_world = np.zeros((6, model.nv))
         self._weighted_jac = np.zeros((6, model.nv))
-        self._mix = np.zeros((6, 6))
         # costs are fixed after construction: fold them into the per-call products
         self._neg_cost_col = -self.cost[:, None]
         self._neg_gain_cost = -self.gain * self.cost
@@ -972,11 +981,9 @@ class _KeyBodyTask(mink.FrameTask):
         frame = _lie_native.xmat_xpos_to_wxyz_xyz(xmat, data.xpos[self._id])
         target = self.transform_target_to_world.wxyz_xyz
         jlog = _lie_native.se3_jlog(_lie_native.se3_inverse_multiply(target, frame))
-        # FrameTask's -jlog @ [R^T Jp; R^T Jr], with the rotation folded into the 6x6 first
-        rot = xmat.reshape(3, 3)
-        mix = self._mix
-        np.matmul(jlog[:, :3], rot.T, out=mix[:, :3])
-        np.matmul(jlog[:, 3:], rot.T, out=mix[:, 3:])
+        # FrameTask's -cost * jlog @ [R^T Jp; R^T Jr]: the rotation is folded into the 6x6
+        # first (both 3-column blocks at once), so only one product has nv columns
+        mix = np.matmul(jlog.reshape(6, 2, 3), xmat.reshape(3, 3).T).reshape(6, 6)
         mix *= self._neg_cost_col
         wj = self._weighted_jac
         np.matmul(mix, jw, out=wj)
@@ -1268,8 +1275,10 @@ def _metrics(motion: G1Motion, kin: _Kinematics, hand_targets: np.ndarray, limit
     q = motion.joint_pos
     violations = int(np.sum((q < limits[:, 0] - 1e-6) | (q > limits[:, 1] + 1e-6)))
     hand_err = float(np.linalg.norm(kin.hands - hand_targets, axis=-1).mean() * 1e3)
-    if motion.num_frames >= 3:
-        acc = np.diff(q, n=2, axis=0) * motion.fps**2
+    # finite differences amplify noise with the frame rate: measure at the reference rate
+    ref = motion.resample(REFERENCE_FPS) if motion.num_frames >= 2 else motion
+    if ref.num_frames >= 3:
+        acc = np.diff(ref.joint_pos, n=2, axis=0) * ref.fps**2
         jitter = float(np.abs(acc).mean())
     else:
         jitter = 0.0

@@ -160,7 +160,7 @@ def bench_retarget(
 
     fps = source frames retargeted per wall second of the retarget calls (skeleton FK, targets,
     IK, post-processing and metrics), leaving out the one-time model build and file parsing,
-    the way GMR is timed.
+    the way GMR is timed; cpu_fps the same per second of this process's CPU time.
     """
     from gesture.bvh import load_bvh
     from gesture.retarget import prepare, retarget_skeleton_motion
@@ -171,20 +171,32 @@ def bench_retarget(
     done: list[_Done] = []
     frames = 0
     wall = 0.0
+    cpu = 0.0
     parse = 0.0
+    failed: list[str] = []
     for path, _ in paths:
         t0 = time.perf_counter()
-        bvh = load_bvh(path)
-        t1 = time.perf_counter()
-        result = retarget_skeleton_motion(bvh, config)
+        try:
+            bvh = load_bvh(path)
+            t1, c1 = time.perf_counter(), time.process_time()
+            result = retarget_skeleton_motion(bvh, config)
+        except UserError as exc:  # one bad file must not hide the numbers of the others
+            failed.append(str(exc))
+            console.print(f"[red]skipped:[/] {exc}")
+            continue
         wall += time.perf_counter() - t1
+        cpu += time.process_time() - c1
         parse += t1 - t0
         frames += bvh.num_frames
         done.append(_Done(str(path), "", bvh.num_frames, result.preset, result.metrics.as_dict()))
+    if not done:
+        raise RetargetError(f"no clip could be retargeted: {failed[0]}")
     means = _means([d.metrics for d in done])
+    # cpu_fps: the same frames per second of this process's CPU time, which tells how much of
+    # a low fps is other load on the machine
     metrics = {"clips": len(done), "frames": frames, "fps": round(frames / max(wall, 1e-9), 1),
-               **means, "parse_s": round(parse, 3), "mode": "upper_body" if upper_body else
-               "full_body"}  # fmt: skip
+               **means, "cpu_fps": round(frames / max(cpu, 1e-9), 1), "parse_s": round(parse, 3),
+               "failed": len(failed), "mode": "upper_body" if upper_body else "full_body"}  # fmt: skip
     if not json_out:
         console.print(_table(done, f"bench retarget: {len(done)} clips, {frames} frames, "
                                    f"{metrics['fps']} frames/s"))  # fmt: skip
