@@ -41,8 +41,8 @@ from control.errors import UserError
 _CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
-# world = _UP_CONVERSION[up] @ file
-_UP_CONVERSION = {
+# world = UP_CONVERSION[up] @ file
+UP_CONVERSION = {
     "y": np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),
     "z": np.eye(3),
 }
@@ -332,9 +332,9 @@ def to_world(
     names: tuple[str, ...],
 ) -> Pose:
     """Convert file-frame FK results to the world frame (see module docstring) in metres."""
-    if up not in _UP_CONVERSION:
+    if up not in UP_CONVERSION:
         raise BVHError(f"up axis must be 'y', 'z' or 'auto', got {up!r}")
-    c = _UP_CONVERSION[up]
+    c = UP_CONVERSION[up]
     return Pose(
         positions=(positions @ c.T) * scale,
         rotations=c @ rotations,

@@ -53,8 +53,10 @@ import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
+import mink
 import mujoco
 import numpy as np
+from scipy.ndimage import gaussian_filter1d, median_filter
 
 from control.errors import UserError
 from control.joints import G1_JOINTS, HOME_PELVIS_HEIGHT, LEG_JOINTS, home_pose
@@ -62,6 +64,7 @@ from control.robot import RobotConfig, build_spec
 from gesture.bvh import (
     BVH,
     UNIT_SCALE,
+    UP_CONVERSION,
     BVHError,
     Skeleton,
     detect_up_axis,
@@ -72,15 +75,12 @@ from gesture.bvh import (
     unit_scale,
     with_ancestors,
 )
-from gesture.bvh import _UP_CONVERSION as UP_CONVERSION
 from gesture.motion import REFERENCE_FPS, G1Motion
 
-try:  # mink's compiled Lie-group ops; the plain FrameTask path is used without them
+try:  # mink's compiled Lie-group ops; without them the plain FrameTask residual is used
     from mink.lie import _lie_ops_c as _lie_native
 except ImportError:  # pragma: no cover - depends on the mink build
     _lie_native = None
-
-import mink  # noqa: E402  (after the optional native import so both resolve together)
 
 
 class RetargetError(UserError, ValueError):
@@ -357,8 +357,8 @@ def _key_bodies(upper_body: bool) -> tuple[KeyBody, ...]:
         keys += [
             KeyBody(f"{side}_ankle_roll_link", f"{s}_foot", (10.0, 3.0), (10.0, 3.0)),
             KeyBody(f"{side}_wrist_yaw_link", f"{s}_hand", (10.0, 1.0), (10.0, 1.0), 0, s),
-            KeyBody(f"{side}_shoulder_yaw_link", f"{s}_upper_arm", (0.0, 3.0), (0.0, 3.0), 2, s),
-            KeyBody(f"{side}_elbow_link", f"{s}_forearm", (0.0, 3.0), (2.0, 3.0), 0, s),
+            KeyBody(f"{side}_shoulder_yaw_link", f"{s}_upper_arm", (0.0, 0.0), (0.0, 3.0), 2, s),
+            KeyBody(f"{side}_elbow_link", f"{s}_forearm", (0.0, 0.0), (2.0, 3.0), 0, s),
         ]
     if upper_body:
         keys = [k for k in keys if k.body != "pelvis" and "ankle" not in k.body]
@@ -560,9 +560,12 @@ def _robot(upper_body: bool) -> _Robot:
 
 
 def prepare(upper_body: bool = False) -> None:
-    """Build and cache the models now (the one-time cost a benchmark leaves out)."""
-    _robot(upper_body)
+    """Build and cache the models and warm the QP solver (the one-time cost a benchmark
+    leaves out)."""
+    robot = _robot(upper_body)
     _robot(False)  # the metrics always use the full-body model
+    solver = _Solver(robot, RetargetConfig(upper_body=upper_body), {})
+    mink.solve_ik(solver.cfg, solver.stages[0].tasks, 0.02, "daqp", limits=solver.limits)
 
 
 # ----------------------------------------------------------------------------- config / results
@@ -957,7 +960,9 @@ class _KeyBodyTask(mink.FrameTask):
     """
 
     def __init__(self, model: mujoco.MjModel, body: str, position_cost: float,
-                 orientation_cost: float | np.ndarray):  # fmt: skip
+                 orientation_cost: float | np.ndarray, target: np.ndarray):  # fmt: skip
+        """target: a (7,) wxyz_xyz array the task reads its target pose from, shared by the
+        tasks of a body in both stages and rewritten in place each frame."""
         super().__init__(body, "body", position_cost, orientation_cost)
         self._model = model
         self._id = model.body(body).id
@@ -966,10 +971,7 @@ class _KeyBodyTask(mink.FrameTask):
         # costs are fixed after construction: fold them into the per-call products
         self._neg_cost_col = -self.cost[:, None]
         self._neg_gain_cost = -self.gain * self.cost
-        self.transform_target_to_world = mink.SE3(np.array([1.0, 0, 0, 0, 0, 0, 0]))
-
-    def set_pose(self, wxyz_xyz: np.ndarray) -> None:
-        self.transform_target_to_world.wxyz_xyz[:] = wxyz_xyz
+        self.transform_target_to_world = mink.SE3(target)
 
     def compute_qp_residual(self, configuration: mink.Configuration):
         if _lie_native is None:
@@ -999,6 +1001,29 @@ class _Configuration(mink.Configuration):
 
     def check_limits(self, tol: float = 1e-6, safety_break: bool = True) -> None:
         return None
+
+
+class _ConfigurationLimit(mink.ConfigurationLimit):
+    """mink ConfigurationLimit with its constant G built once (the G1 has only hinges here).
+
+    Same bounds as the parent: gain * (q_max - q) and gain * (q - q_min) per limited dof.
+    """
+
+    def __init__(self, model: mujoco.MjModel, gain: float = 0.95):
+        super().__init__(model, gain=gain)
+        if len(self._ball_qposadr):  # pragma: no cover - the G1 has no ball joints
+            raise ValueError("ball joints need mink's own ConfigurationLimit")
+        self._g = np.vstack([self.projection_matrix, -self.projection_matrix])
+        self._to_upper = np.empty(model.nv)
+        self._from_lower = np.empty(model.nv)
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float):
+        q = configuration.data.qpos
+        mujoco.mj_differentiatePos(self.model, self._to_upper, 1.0, q, self.upper)
+        mujoco.mj_differentiatePos(self.model, self._from_lower, 1.0, self.lower, q)
+        h = np.concatenate([self._to_upper[self.indices], self._from_lower[self.indices]])
+        h *= self.gain
+        return mink.Constraint(G=self._g, h=h)
 
 
 class _VelocityLimit(mink.VelocityLimit):
@@ -1043,6 +1068,8 @@ class _Solver:
         self.config = config
         model = robot.model
         self.cfg = _Configuration(model)
+        # one row per key body, wxyz_xyz; every task's target is a view of its row
+        self.targets = np.tile([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], (len(robot.keys), 1))
         self.stages: list[_Stage] = []
         for stage in (1, 2):
             tasks, keys, pos_k, ori_k = [], [], [], []
@@ -1053,7 +1080,7 @@ class _Solver:
                 ocost = np.full(3, oc)
                 if key.twist_axis is not None and not twist_known.get(key.side, True):
                     ocost[key.twist_axis] = 0.0  # unknown twist: leave it to the warm start
-                tasks.append(_KeyBodyTask(model, key.body, pc, ocost))
+                tasks.append(_KeyBodyTask(model, key.body, pc, ocost, self.targets[k]))
                 keys.append(k)
                 if pc > 0:
                     pos_k.append(k)
@@ -1063,7 +1090,7 @@ class _Solver:
             self.stages.append(_Stage(tasks, np.array(keys), ids[pos_k], np.array(pos_k, int),
                                       ids[ori_k], np.array(ori_k, int)))  # fmt: skip
         self.limits: list[mink.Limit] = [
-            mink.ConfigurationLimit(model),
+            _ConfigurationLimit(model),
             _VelocityLimit(model, {n: config.velocity_limit for n in robot.dof_names}),
         ]
         self.collision_limit = None
@@ -1129,9 +1156,7 @@ class _Solver:
         max_step = config.velocity_limit * dt
         a = self.qadr
         for f in range(t):
-            for st in self.stages:
-                for k, task in zip(st.keys, st.tasks):
-                    task.set_pose(poses[f, k])
+            self.targets[:] = poses[f]
             first = f == 0
             prev_q = cfg.data.qpos.copy()
             if f >= 2:  # warm start: the previous frame carried on at its velocity
@@ -1184,8 +1209,6 @@ class _Solver:
 
 
 def _gaussian(x: np.ndarray, sigma_frames: float) -> np.ndarray:
-    from scipy.ndimage import gaussian_filter1d
-
     return gaussian_filter1d(x, sigma_frames, axis=0, mode="nearest")
 
 
@@ -1260,8 +1283,6 @@ def _ground_offset(sole_z: np.ndarray) -> float:
     """
     low = sole_z.min(axis=1)
     if len(low) >= 5:
-        from scipy.ndimage import median_filter
-
         low = median_filter(low, size=5, mode="nearest")
     return float(low.min())
 
