@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -568,28 +569,41 @@ def parse_bvh(text: str, path: str = "<string>") -> BVH:
 
 
 def _parse_frames(data: list[tuple[int, str]], channels: int, path: str) -> np.ndarray:
-    rows = [line.split() for _, line in data]
-    for (n, _), row in zip(data, rows):
-        if len(row) != channels:
+    for n, line in data:
+        count = len(line.split())
+        if count != channels:
             raise BVHError(
-                f"{path}:{n}: frame has {len(row)} values but the hierarchy declares "
+                f"{path}:{n}: frame has {count} values but the hierarchy declares "
                 f"{channels} channels"
             )
-    flat = [tok for row in rows for tok in row]
-    try:
-        values = np.array(flat, dtype=np.float64).reshape(len(rows), channels)
-    except ValueError:
-        for (n, _), row in zip(data, rows):  # slow path only to name the offending line
-            for tok in row:
+    # One C-level parse of all frames (no per-token Python objects: long takes stay small);
+    # on any unreadable token it stops early, and the slow path finds and names the line.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        try:
+            flat = np.fromstring(" ".join(line for _, line in data), sep=" ")
+        except (ValueError, DeprecationWarning):
+            flat = None
+    if flat is None or flat.size != len(data) * channels:
+        for n, line in data:
+            for tok in line.split():
                 try:
                     float(tok)
                 except ValueError:
                     raise BVHError(f"{path}:{n}: {tok!r} is not a number") from None
-        raise
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", DeprecationWarning)
+                try:
+                    np.fromstring(line, sep=" ")
+                except (ValueError, DeprecationWarning):
+                    raise BVHError(f"{path}:{n}: this frame's values cannot be read") from None
+        raise BVHError(f"{path}: the frame values cannot be read")
+    values = flat.reshape(len(data), channels)
     bad = ~np.isfinite(values)
     if bad.any():
         r, c = np.argwhere(bad)[0]
-        raise BVHError(f"{path}:{data[r][0]}: value {rows[r][c]!r} in column {c + 1} is not finite")
+        token = data[r][1].split()[c]
+        raise BVHError(f"{path}:{data[r][0]}: value {token!r} in column {c + 1} is not finite")
     return values
 
 
