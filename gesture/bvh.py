@@ -481,7 +481,9 @@ def _parse_hierarchy(tokens: _Tokens) -> Skeleton:
             if tok == "}":
                 return
             if end:
-                raise tokens.error(f"unexpected {tok!r} inside the End Site of {names[parent]}", line)
+                raise tokens.error(
+                    f"unexpected {tok!r} inside the End Site of {names[parent]}", line
+                )
             if upper == "JOINT":
                 child = _rest_of_line(tokens, line, "JOINT")
                 joint(index, child, False)
@@ -490,7 +492,9 @@ def _parse_hierarchy(tokens: _Tokens) -> Skeleton:
                 ends += 1
                 joint(index, f"{name}_End" + (str(ends) if ends > 1 else ""), True)
             else:
-                raise tokens.error(f"expected JOINT, End Site or '}}' in {name}, found {tok!r}", line)
+                raise tokens.error(
+                    f"expected JOINT, End Site or '}}' in {name}, found {tok!r}", line
+                )
 
     tokens.expect("HIERARCHY")
     tok, line = tokens.take("ROOT")
@@ -530,7 +534,9 @@ def parse_bvh(text: str, path: str = "<string>") -> BVH:
     lines = text.splitlines()
     motion_at = next((i for i, l in enumerate(lines) if l.strip().upper() == "MOTION"), None)
     if motion_at is None:
-        raise BVHError(f"{path}:{len(lines)}: no MOTION section (the file ends after the hierarchy)")
+        raise BVHError(
+            f"{path}:{len(lines)}: no MOTION section (the file ends after the hierarchy)"
+        )
     tokens = _Tokens(lines[:motion_at], path)
     if not tokens.items:
         raise BVHError(f"{path}:1: no HIERARCHY before MOTION")

@@ -121,7 +121,9 @@ def _sided(left: str, right: str, **roles: str | tuple[str, ...]) -> dict[str, t
         if role.startswith("x_"):
             for prefix, side in (("l_", left), ("r_", right)):
                 # {s}: the lower-case side letter of Daz-style names (lShldr, rThigh)
-                out[prefix + role[2:]] = tuple(n.format(side=side, s=side[0].lower()) for n in names)
+                out[prefix + role[2:]] = tuple(
+                    n.format(side=side, s=side[0].lower()) for n in names
+                )
         else:
             out[role] = names
     return out
@@ -130,36 +132,86 @@ def _sided(left: str, right: str, **roles: str | tuple[str, ...]) -> dict[str, t
 BUILTIN_PRESETS: dict[str, SkeletonPreset] = {
     "seg": SkeletonPreset(
         "seg",
-        _sided("Left", "Right", hips="Hips", spine="Chest", chest="Chest2", neck="Neck",
-               head="Head", x_collar="{side}Collar", x_upper_arm="{side}Shoulder",
-               x_forearm="{side}Elbow", x_hand="{side}Wrist", x_thigh="{side}Hip",
-               x_shank="{side}Knee", x_foot="{side}Ankle", x_toe="{side}Toe"),
+        _sided(
+            "Left",
+            "Right",
+            hips="Hips",
+            spine="Chest",
+            chest="Chest2",
+            neck="Neck",
+            head="Head",
+            x_collar="{side}Collar",
+            x_upper_arm="{side}Shoulder",
+            x_forearm="{side}Elbow",
+            x_hand="{side}Wrist",
+            x_thigh="{side}Hip",
+            x_shank="{side}Knee",
+            x_foot="{side}Ankle",
+            x_toe="{side}Toe",
+        ),
         markers=("Chest2", "LeftCollar", "LeftWrist"),
     ),
     "lafan1": SkeletonPreset(
         "lafan1",
-        _sided("Left", "Right", hips="Hips", spine="Spine", chest="Spine2", neck="Neck",
-               head="Head", x_collar="{side}Shoulder", x_upper_arm="{side}Arm",
-               x_forearm="{side}ForeArm", x_hand="{side}Hand", x_thigh="{side}UpLeg",
-               x_shank="{side}Leg", x_foot="{side}Foot", x_toe="{side}Toe"),
+        _sided(
+            "Left",
+            "Right",
+            hips="Hips",
+            spine="Spine",
+            chest="Spine2",
+            neck="Neck",
+            head="Head",
+            x_collar="{side}Shoulder",
+            x_upper_arm="{side}Arm",
+            x_forearm="{side}ForeArm",
+            x_hand="{side}Hand",
+            x_thigh="{side}UpLeg",
+            x_shank="{side}Leg",
+            x_foot="{side}Foot",
+            x_toe="{side}Toe",
+        ),
         markers=("LeftToe",),
     ),
     "mixamo": SkeletonPreset(
         "mixamo",
-        _sided("Left", "Right", hips="Hips", spine="Spine", chest=("Spine3", "Spine2"),
-               neck="Neck", head="Head", x_collar="{side}Shoulder", x_upper_arm="{side}Arm",
-               x_forearm="{side}ForeArm", x_hand="{side}Hand", x_thigh="{side}UpLeg",
-               x_shank="{side}Leg", x_foot="{side}Foot", x_toe="{side}ToeBase"),
+        _sided(
+            "Left",
+            "Right",
+            hips="Hips",
+            spine="Spine",
+            chest=("Spine3", "Spine2"),
+            neck="Neck",
+            head="Head",
+            x_collar="{side}Shoulder",
+            x_upper_arm="{side}Arm",
+            x_forearm="{side}ForeArm",
+            x_hand="{side}Hand",
+            x_thigh="{side}UpLeg",
+            x_shank="{side}Leg",
+            x_foot="{side}Foot",
+            x_toe="{side}ToeBase",
+        ),
         markers=("LeftToeBase", "Spine3", "LeftHandThumb1"),
     ),
     "cmu": SkeletonPreset(
         "cmu",
-        _sided("Left", "Right", hips=("Hips", "hip"), spine=("LowerBack", "abdomen"),
-               chest=("Spine1", "chest"), neck=("Neck", "neck"), head=("Head", "head"),
-               x_collar=("{side}Shoulder", "{s}Collar"), x_upper_arm=("{side}Arm", "{s}Shldr"),
-               x_forearm=("{side}ForeArm", "{s}ForeArm"), x_hand=("{side}Hand", "{s}Hand"),
-               x_thigh=("{side}UpLeg", "{s}Thigh"), x_shank=("{side}Leg", "{s}Shin"),
-               x_foot=("{side}Foot", "{s}Foot"), x_toe=("{side}ToeBase",)),
+        _sided(
+            "Left",
+            "Right",
+            hips=("Hips", "hip"),
+            spine=("LowerBack", "abdomen"),
+            chest=("Spine1", "chest"),
+            neck=("Neck", "neck"),
+            head=("Head", "head"),
+            x_collar=("{side}Shoulder", "{s}Collar"),
+            x_upper_arm=("{side}Arm", "{s}Shldr"),
+            x_forearm=("{side}ForeArm", "{s}ForeArm"),
+            x_hand=("{side}Hand", "{s}Hand"),
+            x_thigh=("{side}UpLeg", "{s}Thigh"),
+            x_shank=("{side}Leg", "{s}Shin"),
+            x_foot=("{side}Foot", "{s}Foot"),
+            x_toe=("{side}ToeBase",),
+        ),
         markers=("LHipJoint", "LowerBack", "lShldr", "abdomen"),
     ),
 }
@@ -265,7 +317,9 @@ def get_preset(preset: str | SkeletonPreset | None, skeleton: Skeleton, source: 
     roles, missing = resolve_roles(skeleton, preset)
     if missing:
         wanted = ", ".join(f"{r}={'/'.join(preset.joints.get(r, ('?',)))}" for r in missing[:4])
-        raise RetargetError(f"{source}: preset {preset.name} needs joints not in the file: {wanted}")
+        raise RetargetError(
+            f"{source}: preset {preset.name} needs joints not in the file: {wanted}"
+        )
     return preset, roles
 
 
@@ -325,7 +379,6 @@ def _apply(r: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- robot side
-
 
 
 @dataclass(frozen=True)
@@ -861,8 +914,7 @@ def _human(bvh: BVH, roles: dict[str, int], preset: SkeletonPreset, config: Reta
     if config.align_heading:
         fwd = delta["hips"][0] @ np.array([1.0, 0.0, 0.0])
         heading = _rot_z(-math.atan2(fwd[1], fwd[0]))
-        for role in delta:
-            delta[role] = heading @ delta[role]
+        delta = {role: heading @ r for role, r in delta.items()}
         pos = pos @ heading.T
         hip_center = hip_center @ heading.T
         offset = np.array([hip_center[0, 0], hip_center[0, 1], 0.0])
@@ -1287,7 +1339,9 @@ def _ground_offset(sole_z: np.ndarray) -> float:
     return float(low.min())
 
 
-def _metrics(motion: G1Motion, kin: _Kinematics, hand_targets: np.ndarray, limits) -> RetargetMetrics:
+def _metrics(
+    motion: G1Motion, kin: _Kinematics, hand_targets: np.ndarray, limits
+) -> RetargetMetrics:
     contact = kin.sole_z < 0.02  # sole within 2 cm of the floor
     slide = np.linalg.norm(np.diff(kin.foot_xy, axis=0), axis=-1)  # (T-1,2)
     both = contact[1:] & contact[:-1]

@@ -157,8 +157,14 @@ def seg_spec() -> SkeletonSpec:
         name="seg",
         joints=tuple(joints),
         roles=_spec_roles(names("Left"), names("Right"), extra),
-        root_channels=("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation",
-                       "Yrotation"),  # fmt: skip
+        root_channels=(
+            "Xposition",
+            "Yposition",
+            "Zposition",
+            "Zrotation",
+            "Xrotation",
+            "Yrotation",
+        ),
         joint_channels=("Zrotation", "Xrotation", "Yrotation"),
     )
 
@@ -351,7 +357,7 @@ def gesture_clip(spec: SkeletonSpec, seconds: float = 4.0, fps: float = 60.0, se
     Returns (root_pos (T,3) m, rotations dict) for write_motion.
     """
     rng = np.random.default_rng(seed)
-    n = int(round(seconds * fps)) + 1
+    n = round(seconds * fps) + 1
     t = np.arange(n) / fps
     r = spec.roles
     built = build(spec)
@@ -419,7 +425,7 @@ def renamed(spec: SkeletonSpec, names: dict[str, str], prefix: str = "") -> Skel
 def walk_clip(spec: SkeletonSpec, seconds: float = 4.0, fps: float = 60.0, speed: float = 0.7):
     """A straight walk along +x: planted stance feet, swinging feet lifted 8 cm, arms swinging
     against the legs, a small vertical bob. Returns (root_pos, rotations) for write_motion."""
-    n = int(round(seconds * fps)) + 1
+    n = round(seconds * fps) + 1
     t = np.arange(n) / fps
     r = spec.roles
     built = build(spec)
@@ -449,6 +455,14 @@ def walk_clip(spec: SkeletonSpec, seconds: float = 4.0, fps: float = 60.0, speed
         rot[r[f"{side}_shank"]] = align(down, shank_dir)
         rot[r[f"{side}_foot"]] = np.broadcast_to(np.eye(3), (n, 3, 3))
         swing_arm = -25.0 * np.sin(2 * np.pi * (ph - 0.3))  # opposite to the same-side leg
-        rot.update(arm_rotations(spec, side, flexion_deg=swing_arm, abduction_deg=8.0,
-                                 elbow_deg=20.0 + 10.0 * np.sin(2 * np.pi * ph), frames=n))
+        rot.update(
+            arm_rotations(
+                spec,
+                side,
+                flexion_deg=swing_arm,
+                abduction_deg=8.0,
+                elbow_deg=20.0 + 10.0 * np.sin(2 * np.pi * ph),
+                frames=n,
+            )
+        )
     return root, rot

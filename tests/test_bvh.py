@@ -6,8 +6,8 @@ import sys
 
 import numpy as np
 import pytest
-
 from bvh_fixtures import arm_rotations, build, lafan_spec, seg_spec, standing_root, write_motion
+
 from gesture.bvh import (
     BVHError,
     euler_to_matrix,
@@ -219,7 +219,12 @@ def test_cli_subprocess_exit_code(seg_file, tmp_path):
 
     bad = tmp_path / "bad.bvh"
     bad.write_text(seg_file.read_text().replace("Frame Time:", "Frame Tim:"))
-    proc = subprocess.run([sys.executable, "-m", "agent.cli", "retarget", str(bad), "-o",
-                           str(tmp_path / "o.npz")], capture_output=True, text=True, timeout=120)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "agent.cli", "retarget", str(bad), "-o", str(tmp_path / "o.npz")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().startswith("error: ") and "bad.bvh:" in proc.stderr

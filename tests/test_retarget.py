@@ -9,7 +9,6 @@ import sys
 import mujoco
 import numpy as np
 import pytest
-
 from bvh_fixtures import (
     arm_rotations,
     gesture_clip,
@@ -20,8 +19,8 @@ from bvh_fixtures import (
     standing_root,
     write_motion,
 )
+
 from control.joints import G1_JOINTS, HOME_PELVIS_HEIGHT, JOINT_INDEX, home_pose
-from gesture.bvh import load_bvh
 from gesture.motion import G1Motion
 from gesture.retarget import (
     RetargetConfig,
@@ -85,11 +84,22 @@ def test_presets_auto_detect():
     cases = {
         "seg": seg_spec(),
         "lafan1": lafan_spec(),
-        "mixamo": renamed(lafan_spec(), {"LeftToe": "LeftToeBase", "RightToe": "RightToeBase"},
-                          prefix="mixamorig:"),  # fmt: skip
-        "cmu": renamed(lafan_spec(), {"Spine": "LowerBack", "Spine1": "Spine", "Spine2": "Spine1",
-                                      "LeftToe": "LeftToeBase", "RightToe": "RightToeBase"}),
-    }  # fmt: skip
+        "mixamo": renamed(
+            lafan_spec(),
+            {"LeftToe": "LeftToeBase", "RightToe": "RightToeBase"},
+            prefix="mixamorig:",
+        ),
+        "cmu": renamed(
+            lafan_spec(),
+            {
+                "Spine": "LowerBack",
+                "Spine1": "Spine",
+                "Spine2": "Spine1",
+                "LeftToe": "LeftToeBase",
+                "RightToe": "RightToeBase",
+            },
+        ),
+    }
     for want, spec in cases.items():
         preset, roles = detect_preset(build(spec).skeleton)
         assert preset.name == want
@@ -237,8 +247,10 @@ def test_hands_together_avoid_self_collision(tmp_path):
 
 def test_csv_export(tmp_path):
     spec = seg_spec()
-    result = retarget_bvh(_still(tmp_path, spec, arm_rotations(spec, "l", elbow_deg=30.0,
-                                                                frames=FRAMES)), RetargetConfig())
+    result = retarget_bvh(
+        _still(tmp_path, spec, arm_rotations(spec, "l", elbow_deg=30.0, frames=FRAMES)),
+        RetargetConfig(),
+    )
     path = write_csv(result.motion, tmp_path / "out.csv")
     rows = np.loadtxt(path, delimiter=",")
     m = result.motion
@@ -286,8 +298,17 @@ def test_cli_file_folder_and_bench(tmp_path, monkeypatch, capsys):
     code, out, err = _cli(monkeypatch, capsys, "bench", "retarget", str(clips), "--json")
     assert code == 0, err
     metrics = json.loads(out.strip().splitlines()[-1])
-    for key in ("clips", "frames", "fps", "foot_slide_mm", "penetration_mm",
-                "self_collision_frames_pct", "limit_violations", "keybody_err_mm", "jitter"):
+    for key in (
+        "clips",
+        "frames",
+        "fps",
+        "foot_slide_mm",
+        "penetration_mm",
+        "self_collision_frames_pct",
+        "limit_violations",
+        "keybody_err_mm",
+        "jitter",
+    ):
         assert key in metrics  # fmt: skip
     assert metrics["clips"] == 2 and metrics["frames"] == 2 * FRAMES and metrics["fps"] > 0
 

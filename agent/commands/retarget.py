@@ -101,15 +101,29 @@ def _means(metrics: list[dict]) -> dict:
 
 def retarget(
     source: Path = typer.Argument(..., help="A .bvh file, or a folder of them (recursive)."),
-    out: Path = typer.Option(..., "-o", "--out", help="Output .npz for a file, a folder for a "
-                             "folder (the input's layout is mirrored)."),  # fmt: skip
+    out: Path = typer.Option(
+        ...,
+        "-o",
+        "--out",
+        help="Output .npz for a file, a folder for a folder (the input's layout is mirrored).",
+    ),
     preset: str | None = typer.Option(None, "--preset", help=_PRESET_HELP),
-    upper_body: bool = typer.Option(False, "--upper-body", help="Legs at the home pose, pelvis "
-                                    "fixed; only waist and arms follow the capture."),  # fmt: skip
-    height: float | None = typer.Option(None, "--height", help="Performer's stature in metres "
-                                        "(sets the file's unit scale; default: from the file)."),
-    csv: bool = typer.Option(False, "--csv", help="Also write a GMR/BeyondMimic CSV (root xyz, "
-                             "quaternion xyzw, 29 joints) next to each .npz."),  # fmt: skip
+    upper_body: bool = typer.Option(
+        False,
+        "--upper-body",
+        help="Legs at the home pose, pelvis fixed; only waist and arms follow the capture.",
+    ),
+    height: float | None = typer.Option(
+        None,
+        "--height",
+        help="Performer's stature in metres (sets the file's unit scale; default: from the file).",
+    ),
+    csv: bool = typer.Option(
+        False,
+        "--csv",
+        help="Also write a GMR/BeyondMimic CSV (root xyz, "
+        "quaternion xyzw, 29 joints) next to each .npz.",
+    ),
     smooth: float = typer.Option(0.0, "--smooth", help="Gaussian smoothing sigma in seconds."),
     fps: float = typer.Option(50.0, "--fps", help="Output frame rate; 0 keeps the source rate."),
     jobs: int = typer.Option(0, "-j", "--jobs", help="Worker processes (0: one per core)."),
@@ -206,4 +220,3 @@ def bench_retarget(
 def register(app: typer.Typer, bench: typer.Typer) -> None:
     app.command()(retarget)
     bench.command("retarget")(bench_retarget)
-
