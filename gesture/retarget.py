@@ -680,6 +680,8 @@ class RetargetResult:
     source_fps: float
     human_height_m: float  # the skeleton's stature in its T-pose
     seconds: float = 0.0  # wall time of the retargeting
+    ik_solves: int = 0  # mink solve_ik calls over the clip
+    collision_frames: int = 0  # frames solved again to avoid a self-collision
     hand_targets: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)), repr=False)
 
 
@@ -1409,6 +1411,8 @@ def retarget_skeleton_motion(bvh: BVH, config: RetargetConfig = RetargetConfig()
         source_fps=human.fps,
         human_height_m=round(human.height, 4),
         seconds=time.perf_counter() - start,
+        ik_solves=solver.iterations,
+        collision_frames=solver.collision_frames,
         hand_targets=hand_targets,
     )
 
