@@ -632,8 +632,7 @@ def _motion_from_bvh(path: Path) -> tuple[G1Motion, dict]:
     result = retarget_bvh(path, RetargetConfig(upper_body=True, preset=None))
     motion = result.motion.resample(REFERENCE_FPS)
     motion.source = str(path)
-    metrics = getattr(result, "metrics", None)
-    return motion, dict(metrics) if isinstance(metrics, dict) else {}
+    return motion, result.metrics.as_dict()
 
 
 def motion_from_file(path: str | Path) -> G1Motion:
