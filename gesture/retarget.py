@@ -1429,16 +1429,6 @@ def _joint_limits() -> np.ndarray:
     return np.array([model.jnt_range[model.joint(f"{n}_joint").id] for n in G1_JOINTS])
 
 
-def write_csv(motion: G1Motion, path: str | Path) -> Path:
-    """GMR / BeyondMimic CSV: no header, per frame root xyz, root quaternion x y z w, 29 joints."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    quat_xyzw = motion.root_quat[:, [1, 2, 3, 0]]
-    rows = np.concatenate([motion.root_pos, quat_xyzw, motion.joint_pos], axis=1)
-    np.savetxt(path, rows, delimiter=",", fmt="%.6f")
-    return path
-
-
 __all__ = [
     "BUILTIN_PRESETS",
     "BVHError",
@@ -1452,5 +1442,4 @@ __all__ = [
     "prepare",
     "retarget_bvh",
     "retarget_skeleton_motion",
-    "write_csv",
 ]

@@ -22,12 +22,12 @@ from bvh_fixtures import (
 
 from control.joints import G1_JOINTS, HOME_PELVIS_HEIGHT, JOINT_INDEX, home_pose
 from gesture.motion import G1Motion
+from gesture.motion_csv import save_csv
 from gesture.retarget import (
     RetargetConfig,
     RetargetError,
     detect_preset,
     retarget_bvh,
-    write_csv,
 )
 
 SPECS = {"seg": seg_spec, "lafan": lafan_spec}
@@ -251,7 +251,7 @@ def test_csv_export(tmp_path):
         _still(tmp_path, spec, arm_rotations(spec, "l", elbow_deg=30.0, frames=FRAMES)),
         RetargetConfig(),
     )
-    path = write_csv(result.motion, tmp_path / "out.csv")
+    path = save_csv(result.motion, tmp_path / "out.csv")
     rows = np.loadtxt(path, delimiter=",")
     m = result.motion
     assert rows.shape == (m.num_frames, 36)

@@ -63,13 +63,14 @@ class _Done:
 
 def _job(src: str, dst: str, config: RetargetConfig, csv: bool) -> _Done:
     """Worker: retarget one file; a user error comes back as text so the batch goes on."""
-    from gesture.retarget import retarget_bvh, write_csv
+    from gesture.motion_csv import save_csv
+    from gesture.retarget import retarget_bvh
 
     try:
         result = retarget_bvh(src, config)
         result.motion.save(dst)
         if csv:
-            write_csv(result.motion, Path(dst).with_suffix(".csv"))
+            save_csv(result.motion, Path(dst).with_suffix(".csv"))
         return _Done(src, dst, result.metrics.frames, result.preset, result.metrics.as_dict())
     except UserError as exc:
         return _Done(src, dst, 0, "", None, str(exc))
