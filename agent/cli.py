@@ -42,8 +42,21 @@ train_app = typer.Typer(help="Train the project's models (resumable, logged, plo
                         no_args_is_help=True)  # fmt: skip
 app.add_typer(train_app, name="train")
 
-for _name in COMMAND_MODULES:
-    importlib.import_module(f"agent.commands.{_name}").register(app, bench_app)
+def _register_commands() -> None:
+    try:
+        for name in COMMAND_MODULES:
+            importlib.import_module(f"agent.commands.{name}").register(app, bench_app)
+    except RuntimeError as exc:
+        # mujoco rejects a bad MUJOCO_GL the moment it is imported, before any command runs.
+        if "MUJOCO_GL" not in str(exc):
+            raise
+        value = os.environ.get("MUJOCO_GL", "")
+        sys.stderr.write(f"error: MUJOCO_GL={value!r} is not a rendering backend; use egl, "
+                         "osmesa or glfw, or unset it\n")  # fmt: skip
+        sys.exit(2)
+
+
+_register_commands()
 
 
 def fail(message: str) -> typer.Exit:
