@@ -26,7 +26,6 @@ The same `observe` function serves training (batched) and deployment (batch of o
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -35,6 +34,7 @@ import torch
 from torch import nn
 
 from control.baseline import BaselineController, ReferenceFrame
+from control.checkpoint_io import load_tensors, save_tensors
 from control.errors import UserError
 from control.joints import NUM_JOINTS, GainSet, gains, home_pose
 from control.rollout import FUTURE_OFFSETS  # reference frames ahead the policy sees
@@ -181,32 +181,14 @@ class ActorCritic(nn.Module):
 
 def save_checkpoint(model: ActorCritic, path: str | Path, extra: dict | None = None) -> Path:
     """Weights as safetensors, config and training facts as JSON next to it."""
-    from safetensors.torch import save_file
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tensors = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
     meta = {"policy_config": asdict(model.config), **(extra or {})}
-    save_file(tensors, str(path), metadata={"g1talk": json.dumps(meta)})
-    path.with_suffix(".json").write_text(json.dumps(meta, indent=2))
-    return path
+    return save_tensors(model.state_dict(), path, meta)
 
 
 def load_checkpoint(path: str | Path) -> tuple[ActorCritic, dict]:
     """Rebuild the ActorCritic from a safetensors checkpoint (no pickle involved)."""
-    from safetensors import safe_open
-    from safetensors.torch import load_file
-
-    path = Path(path)
-    if not path.is_file():
-        raise TrackerError(f"tracker checkpoint not found: {path} (train one with "
-                           "`g1talk train tracker` or pass --checkpoint)")  # fmt: skip
-    try:
-        with safe_open(str(path), "pt") as f:
-            meta = json.loads((f.metadata() or {}).get("g1talk", "{}"))
-        tensors = load_file(str(path))
-    except Exception as exc:
-        raise TrackerError(f"{path} is not a tracker checkpoint ({exc})") from None
+    tensors, meta = load_tensors(path, TrackerError, "tracker",
+                                 "train one with `g1talk train tracker` or pass --checkpoint")  # fmt: skip
     cfg = meta.get("policy_config", {})
     cfg = PolicyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()})
     model = ActorCritic(cfg)

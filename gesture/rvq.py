@@ -11,7 +11,6 @@ acceleration and commitment. Any length is encoded and decoded in overlapping ch
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -20,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from control.checkpoint_io import load_tensors, save_tensors
 from control.errors import UserError
 from control.joints import ARM_JOINTS, LEG_JOINTS, WAIST_JOINTS
 from gesture.motion import (
@@ -340,42 +340,25 @@ class MotionTokenizer(nn.Module):
 
     # -- files
     def save(self, path: str | Path, extra: dict | None = None) -> Path:
-        from safetensors.torch import save_file
-
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tensors = {k: v.detach().contiguous() for k, v in self.state_dict().items()}
+        tensors = dict(self.state_dict())
         for part in PARTS:
             tensors[f"norm.{part}.mean"] = torch.from_numpy(self.normalizer.mean[part])
             tensors[f"norm.{part}.std"] = torch.from_numpy(self.normalizer.std[part])
-        meta = {"rvq_config": asdict(self.cfg), **(extra or {})}
-        save_file(tensors, str(path), metadata={"g1talk": json.dumps(meta)})
-        path.with_suffix(".json").write_text(json.dumps(meta, indent=2))
-        return path
+        return save_tensors(tensors, path, {"rvq_config": asdict(self.cfg), **(extra or {})})
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> tuple[MotionTokenizer, dict]:
-        from safetensors import safe_open
-        from safetensors.torch import load_file
-
         path = Path(path) if path else CHECKPOINT
-        if not path.is_file():
-            raise RVQError(f"RVQ-VAE checkpoint not found: {path} (train one with "
-                           "`g1talk train rvq` or pass --rvq)")  # fmt: skip
+        tensors, meta = load_tensors(path, RVQError, "RVQ-VAE",
+                                     "train one with `g1talk train rvq` or pass --rvq")  # fmt: skip
         try:
-            with safe_open(str(path), "pt") as f:
-                meta = json.loads((f.metadata() or {}).get("g1talk", "{}"))
-            tensors = load_file(str(path))
-        except Exception as exc:
-            raise RVQError(f"{path} is not an RVQ-VAE checkpoint ({exc})") from None
-        norm = Normalizer(
-            mean={p: tensors.pop(f"norm.{p}.mean").numpy() for p in PARTS},
-            std={p: tensors.pop(f"norm.{p}.std").numpy() for p in PARTS},
-        )
-        model = cls(RVQConfig(**meta.get("rvq_config", {})), norm)
-        try:
+            norm = Normalizer(
+                mean={p: tensors.pop(f"norm.{p}.mean").numpy() for p in PARTS},
+                std={p: tensors.pop(f"norm.{p}.std").numpy() for p in PARTS},
+            )
+            model = cls(RVQConfig(**meta.get("rvq_config", {})), norm)
             model.load_state_dict(tensors)
-        except RuntimeError as exc:
+        except (KeyError, RuntimeError, TypeError) as exc:
             raise RVQError(f"{path} does not match the RVQ-VAE network ({exc})") from None
         model.eval()
         return model, meta
