@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "library",
     "retarget",
     "render",
+    "data",
     "doctor",
 )
 
