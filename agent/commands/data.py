@@ -92,10 +92,15 @@ def prepare(
     hop: int = typer.Option(64, help="Frames between window starts."),
 ) -> None:
     """Retarget paired mocap + speech (ZEGGS/BEAT layout) into a training corpus."""
-    from gesture.prepare import find_pairs
+    from gesture.library import refuse_inside_source_tree
+    from gesture.prepare import PrepareError, find_pairs
     from gesture.prepare import prepare as run
 
-    found, _ = find_pairs(pairs)
+    found, lonely = find_pairs(pairs)
+    if not found:  # say so before any progress bar appears
+        raise PrepareError(f"--pairs {pairs}: no stem.bvh + stem.wav pairs found "
+                           f"({len(lonely)} unpaired .bvh/.wav files)")  # fmt: skip
+    refuse_inside_source_tree(out.expanduser(), "a corpus prepared from user data")
     with Progress(TextColumn("[bold]prepare"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TimeRemainingColumn(),
                   console=console) as bar:  # fmt: skip
@@ -143,6 +148,8 @@ def stats(
     from gesture.corpus import BEAT_SIGMA, ON_BEAT, Corpus, CorpusError, corpus_stats
 
     c = Corpus(corpus)
+    if plot is not None and not plot.parent.expanduser().resolve().is_dir():
+        raise DataCommandError(f"--plot {plot}: folder {plot.parent} does not exist")
     if verify:
         problems = c.verify()
         if problems:
