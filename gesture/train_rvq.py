@@ -109,7 +109,7 @@ def train_rvq(motions: list[G1Motion], out: Path, cfg: RVQTrainConfig = RVQTrain
     out.parent.mkdir(parents=True, exist_ok=True)
     with log_path.open("a") as log:
         while step < cfg.steps:
-            lr = cfg.lr * 0.5 * (1 + np.cos(np.pi * step / cfg.steps))  # cosine decay
+            lr = float(cfg.lr * 0.5 * (1 + np.cos(np.pi * step / cfg.steps)))  # cosine decay
             for g in opt.param_groups:
                 g["lr"] = lr
             batch = sampler.batch(cfg.batch)
