@@ -142,6 +142,8 @@ def _set_contacts(spec: mujoco.MjSpec, config: RobotConfig) -> None:
             geom.contype, geom.conaffinity = _ARMS, _BODY | _ARMS
         else:
             geom.contype, geom.conaffinity = 0, 0
+    if config.self_collision:
+        _add_hand_colliders(spec)
     # A forearm touching its own hand links is the arm's structure, not a collision.
     if config.self_collision:
         for side in ("left", "right"):
@@ -156,6 +158,24 @@ def _set_contacts(spec: mujoco.MjSpec, config: RobotConfig) -> None:
             if geom.parent is not None and geom.parent.name == "world":
                 if geom.type == mujoco.mjtGeom.mjGEOM_PLANE:
                     geom.contype, geom.conaffinity = 0, 0
+
+
+def _add_hand_colliders(spec: mujoco.MjSpec) -> None:
+    """The menagerie's rubber hands are visual only: give each a collision twin, so a hand
+    that reaches into the chest or the other hand is a contact, not a ghost."""
+    for body_name in HAND_BODIES:
+        body = spec.body(body_name)
+        for geom in list(body.geoms):
+            if geom.type != mujoco.mjtGeom.mjGEOM_MESH or "rubber_hand" not in geom.meshname:
+                continue
+            twin = body.add_geom()
+            twin.type = mujoco.mjtGeom.mjGEOM_MESH
+            twin.meshname = geom.meshname
+            twin.pos, twin.quat = geom.pos.copy(), geom.quat.copy()
+            twin.group = 3
+            twin.density = 0.0  # the body's inertia is given explicitly
+            twin.rgba = np.array([0.0, 0.0, 0.0, 0.0])
+            twin.contype, twin.conaffinity = _ARMS, _BODY | _ARMS
 
 
 @functools.lru_cache(maxsize=8)

@@ -56,9 +56,12 @@ def doctor() -> None:
         v = _version(dist)
         table.add_row(dist, "[green]ok[/]" if v else "[red]missing[/]", f"{v or '-'}  ({role})")
     try:
-        from control.robot import default_robot_xml
+        from control.robot import default_robot_xml, load_model, self_collision_pairs
 
         table.add_row("G1 model", "[green]ok[/]", str(default_robot_xml()))
+        pairs = self_collision_pairs(load_model())
+        table.add_row("self-collision", "[green]on[/]", f"{len(pairs)} body pairs: forearms and "
+                      "hands vs torso, pelvis, thighs and each other")  # fmt: skip
     except Exception as exc:
         table.add_row("G1 model", "[red]missing[/]", str(exc))
     present, detail = audio_output_status()
