@@ -264,23 +264,15 @@ def detect_phases(motion: G1Motion, kinematics: HandKinematics | None = None) ->
 class SelfCollisionChecker:
     """Counts frames in which the G1 touches itself (kinematics + collision, no dynamics).
 
-    Uses the simulation's robot model with one addition: the rubber hands, visual-only in the
-    sim, collide here as well, so a hand that would pass into the chest or head is caught.
-    `margin` (m) also counts near misses closer than that.
+    Uses the simulation's robot model (its rubber hands collide too, see control.robot), so
+    what passes here also passes in the sim. `margin` (m) also counts near misses closer than
+    that.
     """
 
     def __init__(self, margin: float = 0.0):
         from control.robot import RobotConfig, RobotIndex, build_spec
 
         spec = build_spec(RobotConfig())
-        bodies = {}
-        for geom in spec.geoms:
-            if geom.parent is not None and geom.contype:
-                bodies.setdefault(geom.parent.name, (geom.contype, geom.conaffinity))
-        for geom in spec.geoms:
-            if geom.meshname and "rubber_hand" in geom.meshname and geom.parent is not None:
-                # Collide like the wrist link the hand is bolted to.
-                geom.contype, geom.conaffinity = bodies[geom.parent.name]
         if margin > 0:
             for geom in spec.geoms:
                 geom.margin = margin

@@ -93,7 +93,7 @@ def test_self_collision_checker_sees_the_rubber_hand():
     q[7:] = home_pose()
     checker = SelfCollisionChecker()
     assert checker.contacts(q) == []
-    # Right fingertips pushed into the chest: the sim model (visual-only hand) misses it.
+    # Right fingertips pushed into the chest: the rubber hand itself collides.
     pose = {"right_shoulder_pitch": -0.48, "right_shoulder_roll": -1.46,
             "right_shoulder_yaw": 1.25, "right_elbow": -0.83, "right_wrist_roll": 0.89,
             "right_wrist_pitch": -0.47, "right_wrist_yaw": 0.39}  # fmt: skip
@@ -105,7 +105,8 @@ def test_self_collision_checker_sees_the_rubber_hand():
     data.qpos[:] = q
     mujoco.mj_kinematics(model, data)
     mujoco.mj_collision(model, data)
-    assert robot_contacts(model, data) == []
+    assert {"torso_link", "right_wrist_yaw_link"} <= {b for c in robot_contacts(model, data)
+                                                       for b in c[:2]}
 
 
 # ----------------------------------------------------------------------------- format and phases
