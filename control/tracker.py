@@ -203,6 +203,28 @@ def load_checkpoint(path: str | Path) -> tuple[ActorCritic, dict]:
 # ----------------------------------------------------------------------------- deployment
 
 
+class NumpyActor:
+    """The actor's mean for one observation in plain numpy: torch's per-call overhead is ten
+    times the arithmetic of this small network at batch size one."""
+
+    def __init__(self, model: ActorCritic):
+        norm = model.normalizer
+        self.mean = norm.mean.numpy().astype(np.float64)
+        self.inv_std = 1.0 / np.sqrt(norm.var.numpy().astype(np.float64) + 1e-8)
+        self.clip = norm.clip
+        linears = [m for m in model.actor if isinstance(m, nn.Linear)]
+        self.layers = [(lin.weight.detach().numpy().astype(np.float64).T,
+                        lin.bias.detach().numpy().astype(np.float64)) for lin in linears]  # fmt: skip
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = np.clip((obs - self.mean) * self.inv_std, -self.clip, self.clip)
+        for k, (w, b) in enumerate(self.layers):
+            x = x @ w + b
+            if k < len(self.layers) - 1:
+                x = np.where(x > 0, x, np.expm1(np.minimum(x, 0.0)))  # ELU
+        return x
+
+
 @dataclass
 class TrackerState:
     last_action: np.ndarray = field(default_factory=lambda: np.zeros(NUM_JOINTS))
@@ -220,6 +242,7 @@ class TrackerController:
         if model is None:
             model, _ = load_checkpoint(checkpoint or DEFAULT_CHECKPOINT)
         self.model = model
+        self._actor = NumpyActor(model)
         self.alpha = action_scale(GainSet(model.config.gain_set))
         self.state = TrackerState()
         self._ref_data = None
@@ -230,10 +253,7 @@ class TrackerController:
 
     def action(self, ref: ReferenceFrame) -> np.ndarray:
         """The policy's mean action (29,) for the current sim state and reference."""
-        obs = observe(self._inputs(ref))
-        with torch.no_grad():
-            a = self.model.act_mean(torch.from_numpy(obs))[0].numpy().astype(np.float64)
-        return a
+        return self._actor(observe(self._inputs(ref))[0])
 
     def targets(self, ref: ReferenceFrame) -> np.ndarray:
         a = self.action(ref)
