@@ -17,6 +17,7 @@ Each control step this controller
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -76,6 +77,7 @@ class WholeBodyID:
         self._sole_geoms = np.array([g for g in range(model.ngeom)
                                      if model.geom_bodyid[g] in feet
                                      and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE])  # fmt: skip
+        self._inv_soles = 1.0 / max(1, len(self._sole_geoms))
         w = np.array([1.0, 1.0, 1.0] + [config.moment_weight] * 3)
         self._inv_weight = 1.0 / np.concatenate([w, w])
 
@@ -125,7 +127,7 @@ class WholeBodyID:
                 com[i] = d.subtree_com[idx.pelvis]
                 mujoco.mj_jacSubtreeCom(m, d, self._jacp, idx.pelvis)
                 jac_com[i] = self._jacp
-                support[i] = d.geom_xpos[self._sole_geoms].mean(axis=0)
+                support[i] = d.geom_xpos.take(self._sole_geoms, axis=0).sum(axis=0) * self._inv_soles
         # Base acceleration: spring-damper toward the reference pelvis pose (world frame for
         # position, pelvis frame for rotation, matching the free joint's dofs).
         a_base = np.zeros((n, 6))
@@ -139,7 +141,10 @@ class WholeBodyID:
         else:
             a_base[:, :2] = cfg.base_kp_pos * pos_err[:, :2] - cfg.base_kd_pos * qvel[:, :2]
         a_base[:, 2] = cfg.base_kp_height * pos_err[:, 2] - cfg.base_kd_height * qvel[:, 2]
-        rot_err = quat_to_rotvec(quat_mul(quat_conj(qpos[:, 3:7]), ref_root_quat))
+        if n == 1:  # the controller's case: plain floats beat a dozen tiny numpy calls
+            rot_err = np.array([_rotvec_between(qpos[0, 3:7], ref_root_quat[0])])
+        else:
+            rot_err = quat_to_rotvec(quat_mul(quat_conj(qpos[:, 3:7]), ref_root_quat))
         a_base[:, 3:] = cfg.base_kp_rot * rot_err - cfg.base_kd_rot * qvel[:, 3:6]
         tau_full = qfrc0 + np.einsum("bij,bj->bi", m_base, a_base)
         # Smallest (weighted) foot wrenches that supply the base wrench; unloaded feet get none.
@@ -148,17 +153,37 @@ class WholeBodyID:
         a = np.transpose(jac[:, :, :6], (0, 2, 1))  # (B, 6, 12)
         aw = a * inv_w[:, None, :]
         gram = aw @ np.transpose(a, (0, 2, 1)) + 1e-9 * np.eye(6)
-        lam = np.linalg.solve(gram, tau_full[:, :6, None])  # (B, 6, 1)
+        if n == 1:
+            lam = np.linalg.solve(gram[0], tau_full[0, :6])[None, :, None]
+        else:
+            lam = np.linalg.solve(gram, tau_full[:, :6, None])  # (B, 6, 1)
         f = inv_w * (np.transpose(a, (0, 2, 1)) @ lam)[:, :, 0]
         tau = tau_full - np.einsum("bkj,bk->bj", jac, f)
         return tau[:, idx.dof_adr]
 
 
+def _rotvec_between(q: np.ndarray, q_ref: np.ndarray) -> tuple[float, float, float]:
+    """Rotation vector of conj(q) * q_ref (wxyz), in q's frame, for one pair."""
+    aw, ax, ay, az = float(q[0]), -float(q[1]), -float(q[2]), -float(q[3])
+    bw, bx, by, bz = (float(v) for v in q_ref)
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    if w < 0:  # shortest rotation
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    k = 2.0 * math.atan2(s, w) / s if s > 1e-9 else 2.0
+    return (k * x, k * y, k * z)
+
+
 def feet_loaded(model: mujoco.MjModel, data: mujoco.MjData, feet: tuple[int, int]
                 ) -> tuple[bool, bool]:  # fmt: skip
     """Which feet touch something (the floor) now."""
-    bodies = model.geom_bodyid[data.contact.geom[: data.ncon]]
-    return (bool(np.any(bodies == feet[0])), bool(np.any(bodies == feet[1])))
+    if data.ncon == 0:
+        return (False, False)
+    bodies = set(model.geom_bodyid[data.contact.geom[: data.ncon]].ravel().tolist())
+    return (feet[0] in bodies, feet[1] in bodies)
 
 
 class BaselineController:

@@ -18,11 +18,11 @@ from gesture.motion import quat_rotate
 FALL_HEIGHT = 0.55  # m, pelvis below this is a fall
 FALL_TILT_DEG = 45.0  # torso tilt from vertical beyond this is a fall
 _SOLE_RADIUS = 0.005  # the menagerie's foot spheres
-_BAD_STATE_WARNINGS = (
+_BAD_STATE_WARNINGS = np.array([
     mujoco.mjtWarning.mjWARN_BADQPOS,
     mujoco.mjtWarning.mjWARN_BADQVEL,
     mujoco.mjtWarning.mjWARN_BADQACC,
-)
+], dtype=int)  # fmt: skip
 
 
 class SimulationUnstable(RuntimeError):
@@ -102,10 +102,9 @@ class G1Sim:
                 self.data.ctrl[self.index.actuator_ids] = ctrl
             mujoco.mj_step(self.model, self.data)
         # MuJoCo resets the state itself on NaN/huge values and counts a warning: watch both.
-        if (
-            self._bad_state_warnings() > warnings_before
-            or not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel)))
-            or np.max(np.abs(self.data.qvel)) > 1e3
+        qvel_max = np.abs(self.data.qvel).max()  # NaN propagates, so this also catches NaN
+        if self._bad_state_warnings() > warnings_before or not qvel_max <= 1e3 or not (
+            np.isfinite(self.data.qpos).all()
         ):
             self._unstable = True
         elif not self._fell:
@@ -113,8 +112,7 @@ class G1Sim:
         return StepResult(time=self.data.time, fell=self._fell, unstable=self._unstable)
 
     def _bad_state_warnings(self) -> int:
-        w = self.data.warning
-        return sum(int(w[k].number) for k in _BAD_STATE_WARNINGS)
+        return int(self.data.warning.number[_BAD_STATE_WARNINGS].sum())
 
     def _check_fall(self) -> bool:
         if self.data.xpos[self.index.pelvis][2] < self.config.fall_height:
