@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "tracker",
     "rvq",
     "library",
+    "retrieval",
     "retarget",
     "render",
     "data",
