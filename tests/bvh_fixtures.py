@@ -24,22 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from gesture.bvh import Skeleton, pose_to_values, write_bvh
+from gesture.bvh import Skeleton, axis_rotation, pose_to_values, write_bvh
 
 # ----------------------------------------------------------------------------- rotations
 
 
 def _axis(axis: int, deg: np.ndarray | float) -> np.ndarray:
-    a = np.deg2rad(np.asarray(deg, dtype=np.float64))
-    c, s = np.cos(a), np.sin(a)
-    m = np.zeros(a.shape + (3, 3))
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    m[..., axis, axis] = 1.0
-    m[..., i, i] = c
-    m[..., j, j] = c
-    m[..., i, j] = -s
-    m[..., j, i] = s
-    return m
+    return axis_rotation(axis, np.deg2rad(np.asarray(deg, dtype=np.float64)))
 
 
 def rot_x(deg):
