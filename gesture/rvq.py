@@ -331,6 +331,28 @@ class MotionTokenizer(nn.Module):
             out.append(y[a : a + min(step, n - start) * DOWNSAMPLE])
         return np.concatenate(out)
 
+    # -- latents of one part (what gesture.fusion blends)
+    @torch.no_grad()
+    def latent_of_codes(self, part: str, codes: np.ndarray, levels: int | None = None
+                        ) -> np.ndarray:  # fmt: skip
+        """Token ids (levels, N) -> the quantized latent (code_dim, N) they stand for."""
+        c = torch.from_numpy(np.asarray(codes, np.int64))[None]
+        return self.parts[part].quantizer.decode_codes(c, levels)[0].numpy()
+
+    @torch.no_grad()
+    def latent_of_features(self, part: str, features: np.ndarray) -> np.ndarray:
+        """Raw part features (T, D), T a multiple of 4 -> quantized latent (code_dim, T / 4)."""
+        if len(features) % DOWNSAMPLE:
+            raise ValueError(f"latent_of_features needs a multiple of {DOWNSAMPLE} frames")
+        codes = self._chunked(self.normalizer.norm(part, features), part)
+        return self.latent_of_codes(part, codes)
+
+    @torch.no_grad()
+    def features_of_latent(self, part: str, latent: np.ndarray) -> np.ndarray:
+        """Latent (code_dim, N) -> raw part features (4N, D), decoded chunk by chunk."""
+        z = torch.from_numpy(np.ascontiguousarray(latent, np.float32))[None]
+        return self.normalizer.denorm(part, self._decode_chunked(self.parts[part], z))
+
     @torch.no_grad()
     def reconstruct(self, motion: G1Motion, levels: int | None = None) -> G1Motion:
         m = motion.resample(REFERENCE_FPS)

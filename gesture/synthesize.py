@@ -1,0 +1,371 @@
+"""Speech to a G1 reference motion: retrieval + Motion-GPT beats + latent fusion.
+
+`GestureSynthesizer.turn()` streams one spoken turn piece by piece (the TTS's phrases): each
+`add(chunk)` returns the motion of exactly that piece of audio, continuing from what was sent
+before, so the robot can move to phrase 1 while phrase 2 is being synthesized. Per piece:
+
+1. audio features of the piece (computed with 1 s of the preceding audio as context);
+2. Motion-GPT continues the turn's beat tokens over the new frames (`gesture.motion_gpt`);
+3. the retriever picks gestures for the piece's clauses and their anchor words; each stroke is
+   planned on the anchor's prominent syllable (`gesture.fusion.place`), no gesture label twice
+   in a turn and none closer than `min_gap_s` to the previous one;
+4. fusion decodes the upper body; legs and root stay at the standing stance (the tracker keeps
+   balance, the gestures are the arms and waist); joint limits are applied.
+
+Pieces are decoded with all latents known so far; a later piece can therefore decode the seam
+frames slightly differently from what was sent, and the difference is faded out over
+`seam_s` so the reference never jumps. A turn starts from the rest pose and `finish()` returns
+to it with a minimum-jerk retraction.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from control.errors import UserError
+from control.joints import ARM_JOINTS, HOME_PELVIS_HEIGHT, WAIST_JOINTS, home_pose
+from gesture.audio_features import extract, word_prominence
+from gesture.fusion import FusionConfig, LatentFuser, Placement, place
+from gesture.library import GestureLibrary, load_library
+from gesture.motion import REFERENCE_FPS, G1Motion
+from gesture.rvq import DOWNSAMPLE, MotionTokenizer
+
+FPS = REFERENCE_FPS
+
+
+class SynthesisError(UserError):
+    """Gesture synthesis cannot run (a model is missing or the input is unusable)."""
+
+
+@dataclass(frozen=True)
+class GestureEvent:
+    """One gesture of a turn; times in seconds of turn time."""
+
+    label: str
+    kind: str  # "semantic": a library gesture
+    anchor_word: str
+    start: float
+    stroke: float
+    end: float
+    score: float
+    blend: str = "latent"  # latent | motion (see gesture.fusion)
+
+
+@dataclass
+class Synthesis:
+    motion: G1Motion | None  # 50 fps reference of exactly this piece (None: under one frame)
+    events: list[GestureEvent] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class SynthesisConfig:
+    fusion: FusionConfig = FusionConfig()
+    min_gap_s: float = 2.0  # between the strokes of two semantic gestures of a turn
+    context_s: float = 1.0  # preceding audio given to the feature extractor
+    seam_s: float = 0.2  # a decoding difference at a piece seam fades out over this
+    start_s: float = 0.4  # from the rest pose into the beat motion at a turn's start
+    finish_s: float = 0.6  # back to rest after the last piece
+    waist_scale: float = 1.0  # scales the generated waist motion (beats only)
+    temperature: float = 0.9
+    top_k: int = 50
+    max_joint_speed: float = 10.0  # rad/s: a rate limiter on the reference (the tracker's reach)
+
+
+def stance_motion(upper: np.ndarray, fps: float = FPS) -> G1Motion:
+    """A standing G1Motion whose waist and arms follow `upper` (n, 29) joint rows."""
+    n = len(upper)
+    q = np.repeat(home_pose()[None], n, 0)
+    cols = list(WAIST_JOINTS) + list(ARM_JOINTS)
+    q[:, cols] = upper[:, cols]
+    pos = np.tile([0.0, 0.0, HOME_PELVIS_HEIGHT], (n, 1))
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    return G1Motion(fps, pos, quat, q, source="g1talk synthesize")
+
+
+def rest_motion(seconds: float) -> G1Motion:
+    """The standing rest pose for `seconds` (idle between turns)."""
+    n = max(1, int(round(seconds * FPS)))
+    return stance_motion(np.repeat(home_pose()[None], n, 0))
+
+
+def _limits() -> np.ndarray:
+    from control.robot import joint_limits
+
+    return joint_limits()
+
+
+def _min_jerk(s: np.ndarray) -> np.ndarray:
+    s = np.clip(s, 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s**2)
+
+
+class GestureSynthesizer:
+    """Loads the gesture models once; `turn()` starts a new spoken turn."""
+
+    def __init__(self, library: GestureLibrary | None = None, *, seed: int = 0,
+                 beats: bool = True, config: SynthesisConfig = SynthesisConfig(),
+                 tokenizer: MotionTokenizer | None = None, retriever=None,
+                 beat_generator=None):  # fmt: skip
+        from gesture.retrieval import GestureRetriever
+
+        self.library = library if library is not None else load_library()
+        self.config = config
+        self.seed = seed
+        self.beat_generator = beat_generator
+        if beats and beat_generator is None:
+            from gesture.motion_gpt import BeatGenerator
+
+            self.beat_generator = BeatGenerator.load(tokenizer=tokenizer)
+        if tokenizer is None:
+            tokenizer = (self.beat_generator.tokenizer if self.beat_generator is not None
+                         else MotionTokenizer.load()[0])  # fmt: skip
+        self.tokenizer = tokenizer
+        self.retriever = retriever if retriever is not None else GestureRetriever(self.library)
+        self.fuser = LatentFuser(tokenizer, config.fusion)
+        self.limits = _limits()
+        self._turns = 0
+        # Rest-pose tokens: the base motion when beats are off, and the padding of a turn.
+        rest = rest_motion(2.0)
+        self._rest_codes = tokenizer.encode(rest)
+
+    @property
+    def beats(self) -> bool:
+        return self.beat_generator is not None
+
+    def turn(self) -> TurnSynthesizer:
+        self._turns += 1
+        return TurnSynthesizer(self, seed=self.seed + self._turns - 1)
+
+
+class TurnSynthesizer:
+    """One turn, piece by piece: `add(chunk)` for each spoken piece, then `finish()`."""
+
+    def __init__(self, synth: GestureSynthesizer, seed: int = 0):
+        self.synth = synth
+        self.cfg = synth.config
+        self.sample_rate: int | None = None
+        self._audio = np.zeros(0, np.float32)
+        self._features = np.zeros((0, 0), np.float32)
+        self._onsets: list[float] = []
+        self._codes = {"body": None, "arms": None}  # (levels, tokens) so far
+        self._stream = (synth.beat_generator.stream(seed=seed, temperature=self.cfg.temperature,
+                                                    top_k=self.cfg.top_k)
+                        if synth.beat_generator is not None else None)  # fmt: skip
+        self.placements: list[Placement] = []
+        self.events: list[GestureEvent] = []
+        self._frames = 0  # frames sent so far
+        self._last = home_pose().copy()  # the last joint row sent
+        self._finished = False
+
+    # -- audio
+    def _append_audio(self, audio: np.ndarray, sample_rate: int, offset: float) -> None:
+        if self.sample_rate is None:
+            self.sample_rate = int(sample_rate)
+        elif int(sample_rate) != self.sample_rate:
+            raise SynthesisError(f"a piece at {sample_rate} Hz in a turn at {self.sample_rate} Hz")
+        expected = int(round(offset * self.sample_rate))
+        have = len(self._audio)
+        if expected > have:  # a pause between pieces: silence
+            self._audio = np.concatenate([self._audio, np.zeros(expected - have, np.float32)])
+        elif expected < have:
+            self._audio = self._audio[:expected]
+        self._audio = np.concatenate([self._audio, np.asarray(audio, np.float32).reshape(-1)])
+
+    def _piece_features(self, lo: int, hi: int):
+        sr = self.sample_rate
+        ctx = int(round(self.cfg.context_s * FPS))
+        a = max(0, lo - ctx)
+        seg = self._audio[int(round(a / FPS * sr)) : int(round(hi / FPS * sr))]
+        feats = extract(seg, sr)
+        f = feats.features[lo - a :]
+        if len(f) < hi - lo:
+            f = np.concatenate([f, np.repeat(f[-1:], hi - lo - len(f), 0)])
+        onsets = [a / FPS + t for t in feats.onset_times if a / FPS + t >= lo / FPS]
+        return feats, f[: hi - lo], onsets, a / FPS
+
+    # -- beat tokens
+    def _tokens(self) -> int:
+        c = self._codes["arms"]
+        return 0 if c is None else c.shape[1]
+
+    def _extend_tokens(self, hi: int) -> None:
+        need = int(math.ceil(hi / DOWNSAMPLE)) + 2 - self._tokens()  # +2: decoder look-ahead
+        if need <= 0:
+            return
+        start = self._tokens() * DOWNSAMPLE
+        n = need * DOWNSAMPLE
+        if self._stream is not None:
+            f = self._features[start : start + n]
+            if len(f) < n:
+                f = np.concatenate([f, np.repeat(f[-1:], n - len(f), 0)])
+            new = self._stream.generate(f)
+        else:
+            new = {p: _repeat_codes(self.synth._rest_codes[p], need) for p in ("body", "arms")}
+        for p in ("body", "arms"):
+            piece = np.asarray(new[p], np.int64)[:, :need]
+            cur = self._codes[p]
+            self._codes[p] = piece if cur is None else np.concatenate([cur, piece], axis=1)
+
+    # -- gestures
+    def _retrieve(self, text: str, words: Sequence, feats, feats_start: float
+                  ) -> list[Placement]:  # fmt: skip
+        """Placed gestures for a piece; `feats` cover the audio from `feats_start` (turn time)."""
+        if not text.strip() or not words:
+            return []
+        local = [_Shifted(w, -feats_start) for w in words]
+        prom = {i: p for i, p in enumerate(word_prominence(feats, local))}
+        used = {p.label for p in self.placements}
+        out = []
+        earliest = self._frames / FPS
+        for r in self.synth.retriever.retrieve(text, words):
+            if r.label in used:
+                continue
+            i = r.anchor_index
+            syllable = (prom[i].peak_time + feats_start) if i in prom else r.time
+            strokes = [p.stroke for p in self.placements + out]
+            if any(abs(syllable - s) < self.cfg.min_gap_s for s in strokes):
+                continue
+            entry = self.synth.library.lookup(r.entry_name)[0]
+            p = place(entry, syllable, np.asarray(self._onsets), earliest, self.cfg.fusion,
+                      anchor_word=r.anchor_word, score=r.score)  # fmt: skip
+            if p is not None:
+                out.append(p)
+                used.add(p.label)
+        return out
+
+    # -- pieces
+    def add(self, chunk) -> Synthesis:
+        """The motion of one spoken piece (agent.tts.SpeechChunk or anything with its fields)."""
+        return self.add_audio(chunk.text, chunk.audio, chunk.sample_rate, chunk.words,
+                              chunk.offset)  # fmt: skip
+
+    def add_audio(self, text: str, audio: np.ndarray, sample_rate: int, words: Sequence,
+                  offset: float) -> Synthesis:  # fmt: skip
+        """Like `add`: `words` in turn time, `offset` the piece's start in turn time."""
+        if self._finished:
+            raise SynthesisError("this turn is finished; start a new one with turn()")
+        self._append_audio(audio, sample_rate, offset)
+        lo = self._frames
+        hi = max(lo, int(round(len(self._audio) / self.sample_rate * FPS)))
+        if hi == lo:
+            return Synthesis(None, [])
+        feats, f, onsets, feats_start = self._piece_features(lo, hi)
+        if self._features.shape[1] != f.shape[1]:
+            self._features = np.zeros((0, f.shape[1]), np.float32)
+        # Frames already generated past `lo` used padded features; replace them with real ones.
+        self._features = np.concatenate([self._features[:lo], f])
+        self._onsets += onsets
+        self._extend_tokens(hi)
+        new = self._retrieve(text, words, feats, feats_start)
+        first = len(self.placements)
+        self.placements += new
+        upper = self._decode(lo, hi)
+        events = []
+        for k, p in enumerate(new, start=first):
+            ev = GestureEvent(p.label, "semantic", p.anchor_word, round(p.start, 3),
+                              round(p.stroke, 3), round(p.end, 3), round(p.score, 4),
+                              self._modes.get(k, "latent"))  # fmt: skip
+            events.append(ev)
+        self.events += events
+        self._frames = hi
+        return Synthesis(stance_motion(upper), events)
+
+    def _decode(self, lo: int, hi: int) -> np.ndarray:
+        synth, cfg = self.synth, self.cfg
+        tok = synth.tokenizer
+        z_arms = tok.latent_of_codes("arms", self._codes["arms"])
+        body = tok.features_of_latent("body", tok.latent_of_codes("body", self._codes["body"]))
+        n_waist = len(WAIST_JOINTS)
+        home = home_pose()
+        waist = home[list(WAIST_JOINTS)] + cfg.waist_scale * (
+            body[:, -n_waist:] - home[list(WAIST_JOINTS)])  # fmt: skip
+        piece = synth.fuser.fuse(z_arms, waist, self.placements, lo, hi)
+        self._modes = piece.modes
+        rows = np.repeat(home[None], hi - lo, 0)
+        rows[:, list(ARM_JOINTS)] = piece.arms
+        rows[:, list(WAIST_JOINTS)] = piece.waist
+        # Continuity with what was already sent (or with the rest pose at the turn start).
+        n = hi - lo
+        if lo == 0:
+            k = np.arange(n) / max(cfg.start_s * FPS, 1)
+            fade = 1.0 - _min_jerk(k)
+            rows = rows + fade[:, None] * (self._last[None] - rows[:1])
+        else:
+            # The decoder's view of frame lo-1 now, against what was actually sent.
+            prev = synth.fuser.fuse(z_arms, waist, self.placements, lo - 1, lo)
+            prev_row = home.copy()
+            prev_row[list(ARM_JOINTS)] = prev.arms[0]
+            prev_row[list(WAIST_JOINTS)] = prev.waist[0]
+            k = np.arange(1, n + 1) / max(cfg.seam_s * FPS, 1)
+            fade = 0.5 * (1.0 + np.cos(math.pi * np.clip(k, 0.0, 1.0)))
+            rows = rows + fade[:, None] * (self._last - prev_row)[None]
+        lim = synth.limits
+        rows = _rate_limited(np.clip(rows, lim[:, 0], lim[:, 1]), self._last,
+                             cfg.max_joint_speed / FPS)  # fmt: skip
+        self._last = rows[-1].copy()
+        return rows
+
+    def finish(self) -> Synthesis:
+        """A minimum-jerk return to the rest pose after the last piece."""
+        self._finished = True
+        n = max(1, int(round(self.cfg.finish_s * FPS)))
+        s = _min_jerk(np.arange(1, n + 1) / n)[:, None]
+        rows = self._last[None] + s * (home_pose() - self._last)[None]
+        self._last = home_pose().copy()
+        self._frames += n
+        return Synthesis(stance_motion(rows), [])
+
+
+class _Shifted:
+    """A timed word moved in time (word_prominence works on piece-local times)."""
+
+    def __init__(self, word, shift: float):
+        self.text = word.text
+        self.start = word.start + shift
+        self.end = word.end + shift
+        self.stress_time = getattr(word, "stress_time", word.start) + shift
+        stress = getattr(word, "stress", None)
+        if stress is not None:
+            self.stress = stress
+
+
+def _rate_limited(rows: np.ndarray, previous: np.ndarray, max_step: float) -> np.ndarray:
+    """Rows whose frame-to-frame change never exceeds max_step (a slew-rate limiter)."""
+    out = rows.copy()
+    last = previous
+    for i in range(len(out)):
+        last = last + np.clip(out[i] - last, -max_step, max_step)
+        out[i] = last
+    return out
+
+
+def _repeat_codes(codes: np.ndarray, n: int) -> np.ndarray:
+    """n token columns taken from the middle of a static clip's codes (no edge effects)."""
+    mid = codes.shape[1] // 2
+    return np.repeat(codes[:, mid : mid + 1], n, axis=1)
+
+
+def concat_motions(pieces: Sequence[G1Motion]) -> G1Motion:
+    pieces = [p for p in pieces if p is not None]
+    return G1Motion(
+        FPS,
+        np.concatenate([p.root_pos for p in pieces]),
+        np.concatenate([p.root_quat for p in pieces]),
+        np.concatenate([p.joint_pos for p in pieces]),
+        source="g1talk synthesize",
+    )
+
+
+def synthesize(text: str, audio: np.ndarray, word_times: Sequence, sample_rate: int = 22050,
+               synthesizer: GestureSynthesizer | None = None,
+               ) -> tuple[G1Motion, list[GestureEvent]]:  # fmt: skip
+    """One whole turn at once: the reference motion (audio + the return to rest) and events."""
+    synth = synthesizer or GestureSynthesizer()
+    turn = synth.turn()
+    a = turn.add_audio(text, audio, sample_rate, word_times, 0.0)
+    b = turn.finish()
+    return concat_motions([a.motion, b.motion]), turn.events

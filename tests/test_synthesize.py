@@ -1,0 +1,134 @@
+"""Fusion and synthesis: strokes where they were put, continuity, limits, speeds."""
+
+import numpy as np
+import pytest
+
+from control.joints import home_pose
+from gesture import retrieval as R
+from gesture.fusion import FusionConfig, LatentFuser, place, plan_stroke, stroke_lag
+from gesture.library import load_library
+from gesture.rvq import MotionTokenizer
+from gesture.synthesize import (
+    GestureSynthesizer,
+    SynthesisConfig,
+    concat_motions,
+    rest_motion,
+    synthesize,
+)
+
+FPS = 50.0
+
+
+@pytest.fixture(scope="module")
+def library():
+    return load_library()
+
+
+@pytest.fixture(scope="module")
+def tokenizer():
+    return MotionTokenizer.load()[0]
+
+
+@pytest.fixture(scope="module")
+def synth(library, tokenizer, tmp_path_factory):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(R.CACHE_ENV, str(tmp_path_factory.mktemp("retrieval-cache")))
+        yield GestureSynthesizer(library, beats=False, tokenizer=tokenizer)
+
+
+@pytest.fixture(scope="module")
+def speech():
+    from agent.tts import get_tts
+
+    text = "Hello there, I am glad you came. This idea is really big. Stop right there!"
+    return list(get_tts().stream(text))
+
+
+def test_stroke_plan_snaps_to_a_near_onset_and_never_strays():
+    cfg = FusionConfig()
+    assert plan_stroke(1.0, np.array([1.05]), cfg) == pytest.approx(1.05 - cfg.lead_s)
+    assert plan_stroke(1.0, np.array([1.5]), cfg) == pytest.approx(1.0 - cfg.lead_s)
+    far = FusionConfig(lead_s=1.0)
+    assert plan_stroke(1.0, np.array([]), far) == pytest.approx(1.0 - far.max_shift_s)
+
+
+def test_weight_rises_holds_and_falls(library):
+    entry = library.entries[0]
+    p = place(entry, 2.0, np.array([]), 0.0, FusionConfig())
+    t = np.arange(0, 6, 0.02)
+    w = p.weight(t, FusionConfig())
+    assert w[t < p.start - 1e-9].max() == 0 and w[t > p.end + 1e-9].max() == 0
+    stroke = (t > p.turn_time(entry.phases.stroke_start)) & (t < p.turn_time(entry.phases.stroke_end))
+    assert np.all(w[stroke] == 1.0)
+    rise = (t >= p.start) & (t <= p.turn_time(entry.phases.stroke_start))
+    assert np.all(np.diff(w[rise]) >= -1e-12)
+
+
+def test_early_stroke_compresses_the_preparation_or_gives_up(library):
+    entry = library.entries[0]
+    cfg = FusionConfig()
+    p = place(entry, 1.0, np.array([]), earliest=0.8, cfg=cfg)
+    assert p.start == pytest.approx(0.8)
+    assert p.stroke - p.start >= cfg.min_prep_s - 1e-9
+    assert abs(p.stroke - 1.0) <= cfg.max_shift_s + 1e-9
+    assert place(entry, 1.0, np.array([]), earliest=1.0, cfg=cfg) is None
+
+
+@pytest.mark.parametrize("stroke_time", [1.5, 2.33])
+def test_fusion_keeps_the_stroke_where_it_was_put(library, tokenizer, stroke_time):
+    entry = next(e for e in library if e.label == "HANDS MEASURE-WIDE")
+    cfg = FusionConfig()
+    p = place(entry, stroke_time + cfg.lead_s, np.array([]), 0.0, cfg)
+    assert p.stroke == pytest.approx(stroke_time)
+    frames = int(5 * FPS)
+    rest = rest_motion(5.2)
+    base = tokenizer.latent_of_codes("arms", tokenizer.encode(rest)["arms"])
+    waist = rest.joint_pos[:, 12:15]
+    piece = LatentFuser(tokenizer, cfg).fuse(base, waist, [p], 0, frames)
+    assert abs(stroke_lag(piece.arms, 0, p)) <= 0.04
+    # The same check sees a clip that is really somewhere else.
+    moved = place(entry, stroke_time + 0.3 + cfg.lead_s, np.array([]), 0.0, cfg)
+    assert stroke_lag(piece.arms, 0, moved) == pytest.approx(-0.3, abs=0.04)
+    assert piece.stroke_rmse[0] < 0.15
+
+
+def test_streamed_turn_is_continuous_within_limits_and_speed(synth, speech):
+    turn = synth.turn()
+    pieces = [turn.add(chunk) for chunk in speech]
+    for chunk, piece in zip(speech, pieces):
+        assert piece.motion.num_frames == pytest.approx(chunk.duration * FPS, abs=1.5)
+    end = turn.finish()
+    m = concat_motions([p.motion for p in pieces] + [end.motion])
+    from control.robot import joint_limits
+
+    lim = joint_limits()
+    assert np.all(m.joint_pos >= lim[:, 0] - 1e-9) and np.all(m.joint_pos <= lim[:, 1] + 1e-9)
+    speed = np.abs(np.diff(m.joint_pos, axis=0)).max() * FPS
+    assert speed <= SynthesisConfig().max_joint_speed + 1e-6
+    np.testing.assert_allclose(m.joint_pos[0], home_pose(), atol=1e-9)
+    np.testing.assert_allclose(m.joint_pos[-1], home_pose(), atol=1e-9)
+    # Standing stance: the root and legs never move.
+    assert np.ptp(m.root_pos, axis=0).max() == 0.0
+    np.testing.assert_allclose(m.joint_pos[:, :12], np.repeat(home_pose()[None, :12], m.num_frames, 0))
+    labels = [e.label for e in turn.events]
+    assert labels, "the text asks for gestures"
+    assert len(labels) == len(set(labels)) and set(labels) <= set(synth.library.labels)
+    for e in turn.events:
+        word = next(w for c in speech for w in c.words if w.text.strip(",.!?") == e.anchor_word)
+        assert abs(e.stroke - word.stress_time) <= 0.35
+
+
+def test_synthesize_one_shot_matches_audio_length(synth, speech):
+    from agent.tts import assemble
+
+    utt = assemble(speech, speech[0].sample_rate)
+    motion, events = synthesize(utt.text, utt.audio, utt.words, utt.sample_rate, synthesizer=synth)
+    tail = SynthesisConfig().finish_s
+    assert motion.num_frames == pytest.approx((utt.duration + tail) * FPS, abs=2)
+    assert all(0 <= e.start <= e.stroke <= e.end for e in events)
+
+
+def test_empty_piece_gives_no_motion_and_no_error(synth):
+    turn = synth.turn()
+    out = turn.add_audio("", np.zeros(0, np.float32), 22050, [], 0.0)
+    assert out.motion is None and out.events == []
