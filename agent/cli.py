@@ -27,6 +27,7 @@ COMMAND_MODULES = (
     "render",
     "data",
     "doctor",
+    "agent",
 )
 
 app = typer.Typer(
