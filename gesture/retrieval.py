@@ -357,28 +357,25 @@ class Encoded:
 class Embedder:
     """MiniLM sentence embeddings on the CPU, loaded from the installed wheel, never downloaded.
 
-    Each call runs on `threads` torch threads (then restores the process setting): a small model
-    on one thread is ~10x faster than on two on this busy 2-core machine (21 vs 193 ms a clause).
+    The network runs in plain torch (`gesture.minilm`: the same vectors as sentence-transformers,
+    without its 10-50 s import). Each call runs on `threads` torch threads (then restores the
+    process setting): a small model on one thread is ~10x faster than on two on this busy
+    2-core machine (21 vs 193 ms a clause).
     """
 
     def __init__(self, model_dir: Path | None = None, threads: int = 1):
-        os.environ.setdefault("HF_HUB_OFFLINE", "1")
-        os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
         import torch
-        from sentence_transformers import SentenceTransformer
+
+        from gesture.minilm import MiniLM
 
         self.path = Path(model_dir) if model_dir else embedder_path()
         try:
-            self.model = SentenceTransformer(str(self.path), device="cpu")
+            self.model = MiniLM(self.path)
         except Exception as exc:  # noqa: BLE001 - a broken model dir raises many kinds
             raise RetrievalError(f"cannot load the sentence embedder {self.path}: {exc}") from None
-        self.model.eval()
         self.torch = torch
-        self.tokenizer = self.model.tokenizer
-        self.max_tokens = int(self.model.max_seq_length or 256)
-        dim = getattr(self.model, "get_embedding_dimension", None) or (
-            self.model.get_sentence_embedding_dimension)  # renamed in sentence-transformers 5
-        self.dim = int(dim())
+        self.max_tokens = self.model.max_tokens
+        self.dim = int(self.model.dim)
         self.name = f"{self.path.name}:{self.dim}"
         self.threads = threads
         self._lock = threading.Lock()
@@ -392,26 +389,24 @@ class Embedder:
         """(N, D) unit vectors."""
         if not texts:
             return np.zeros((0, self.dim), np.float32)
+        texts = list(texts)
+        # Similar lengths share a batch: less padding to compute.
+        order = sorted(range(len(texts)), key=lambda i: len(texts[i]))
+        out = np.zeros((len(texts), self.dim), np.float32)
         with self._running():
-            out = self.model.encode(list(texts), batch_size=batch_size, normalize_embeddings=True,
-                                    convert_to_numpy=True, show_progress_bar=False)  # fmt: skip
-        return np.asarray(out, dtype=np.float32)
+            for a in range(0, len(order), batch_size):
+                idx = order[a : a + batch_size]
+                vectors, _ = self.model.embed(self.model.tokenize([texts[i] for i in idx]))
+                out[idx] = vectors
+        return out
 
     def encode_tokens(self, texts: Sequence[str]) -> list[Encoded]:
         """Sentence and wordpiece embeddings of a few texts in one forward pass."""
-        batch = self.tokenizer(list(texts), padding=True, truncation=True,
-                               max_length=self.max_tokens, return_tensors="pt",
-                               return_offsets_mapping=True,
-                               return_special_tokens_mask=True)  # fmt: skip
-        offsets = batch.pop("offset_mapping").numpy()
-        special = batch.pop("special_tokens_mask").numpy().astype(bool)
         with self._running():
-            features = self.model(dict(batch))
-        vectors = features["sentence_embedding"].float().numpy()
-        vectors = vectors / np.maximum(np.linalg.norm(vectors, axis=1, keepdims=True), 1e-12)
-        hidden = features["token_embeddings"].float().numpy()
-        mask = batch["attention_mask"].numpy().astype(bool) & ~special
-        return [Encoded(vectors[i], hidden[i][mask[i]], offsets[i][mask[i]])
+            batch = self.model.tokenize(list(texts))
+            vectors, hidden = self.model.embed(batch)
+        mask = batch.mask.numpy() & ~batch.special
+        return [Encoded(vectors[i], hidden[i][mask[i]], batch.offsets[i][mask[i]])
                 for i in range(len(texts))]  # fmt: skip
 
 
