@@ -203,19 +203,25 @@ def evaluate(model: MotionTokenizer, motions: list[G1Motion]) -> dict:
             for lv in range(model.cfg.levels):
                 counts[p][lv] += np.bincount(codes[p][lv], minlength=model.cfg.codes)
     rmse = np.sqrt(sq / frames)
-    ppl, dead = [], []
-    for lv in range(model.cfg.levels):
-        c = counts["body"][lv] + counts["arms"][lv]
-        q = c / c.sum()
-        nz = q[q > 0]
-        ppl.append(float(np.exp(-(nz * np.log(nz)).sum())))
-        dead.append(float(np.mean(c == 0)))
+    # Each part has its own codebooks: perplexity per part and level, the level's figure is the
+    # mean over the parts; a dead code is one of the parts' codes the data never uses.
+    ppl_part = {p: [] for p in PARTS}
+    dead = []
+    for p in PARTS:
+        for lv in range(model.cfg.levels):
+            c = counts[p][lv]
+            q = c / max(c.sum(), 1)
+            nz = q[q > 0]
+            ppl_part[p].append(float(np.exp(-(nz * np.log(nz)).sum())))
+            dead.append(float(np.mean(c == 0)))
+    ppl = [float(np.mean([ppl_part[p][lv] for p in PARTS])) for lv in range(model.cfg.levels)]
     return {
         "clips": len(motions),
         "rmse_mean": round(float(rmse.mean()), 5),
         "rmse_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, rmse)},
         "root_height_rmse": round(float(np.sqrt(root_sq / frames)), 5),
         "perplexity_per_level": [round(x, 1) for x in ppl],
+        "perplexity_per_part": {p: [round(x, 1) for x in ppl_part[p]] for p in PARTS},
         "dead_codes_pct": round(100 * float(np.mean(dead)), 2),
         "rtf": round(t_motion / max(t_wall, 1e-9), 1),
     }
