@@ -2,9 +2,11 @@
 
 One token step is 80 ms (4 motion frames at 50 fps, the tokenizer's rate of 12.5 Hz). At step t
 the model reads
-- the audio of step t: the normalized 440 audio features (gesture/audio_features.py) averaged
-  over the step's 4 frames, plus each frame's onset strength and loudness (so timing inside the
-  80 ms survives the pooling),
+- the audio of steps t .. t+3: the normalized 440 audio features (gesture/audio_features.py)
+  averaged over each step's 4 frames, plus each frame's onset strength and loudness (so timing
+  inside the 80 ms survives the pooling), projected per step and concatenated over the
+  `lookahead` (240 ms) window: a stroke that peaks on an accent starts before it, so the model
+  must hear the accent coming,
 - the motion tokens of step t-1: all 2 parts x 4 residual levels, their embeddings summed
   (a learned start vector where nothing came before),
 - a learned position inside the attention window,
@@ -33,9 +35,12 @@ tokens is what the model was trained on.
 Sampling: temperature and top-k per head, from one seeded numpy Generator per stream; the step
 runs in numpy (FastRunner: torch's per-call overhead dominates at batch one). Streaming
 (`BeatStream.generate`) runs the very same step function as one-shot generation and keeps the
-cache, the kept inputs and the generator between calls, so feeding the audio in pieces whose
-lengths are multiples of 4 frames gives exactly the codes of one call on the whole audio; other
-piece lengths are padded to whole token steps (the spec: ceil(T/4) steps per piece).
+cache, the kept inputs, the last codes and the generator between calls: a piece continues the
+motion from where the previous one ended. A piece cannot hear the next one, so its last
+`lookahead` steps look ahead into its own last step repeated (sentence ends are pauses); split
+at a multiple of 4 frames, a stream gives the one-shot codes exactly up to `lookahead` steps
+before the seam and continues smoothly after it (tests/test_motion_gpt.py bounds the seam).
+Other piece lengths are padded to whole token steps (ceil(T/4) steps per piece).
 """
 
 from __future__ import annotations
@@ -72,9 +77,11 @@ class GPTConfig:
     keep: int = 32  # steps kept when the window slides (>= 2 s of context at all times)
     mlp_ratio: int = 2  # hidden width of the blocks' MLP / width (GPT-2: 4; see FastRunner)
     head_rank: int = 64  # each head's bottleneck before its 512 logits (the RVQ's code width)
+    lookahead: int = 3  # steps of future audio a step sees (240 ms: a stroke is prepared early)
+    audio_rank: int = 64  # per-step audio projection before the lookahead window
     levels: int = 4
     codes: int = 512
-    dropout: float = 0.1
+    dropout: float = 0.15
 
     def __post_init__(self) -> None:
         if not 1 <= self.keep < self.window:
@@ -122,6 +129,13 @@ def normalize_steps(steps: np.ndarray, norm: FeatureNormalizer) -> np.ndarray:
     return ((np.asarray(steps, np.float32) - mean) / std).astype(np.float32)
 
 
+def pad_future(steps: np.ndarray, lookahead: int) -> np.ndarray:
+    """Steps (n, A) followed by `lookahead` copies of the last (none when n is 0)."""
+    if lookahead <= 0 or len(steps) == 0:
+        return steps
+    return np.concatenate([steps, np.repeat(steps[-1:], lookahead, 0)])
+
+
 # ----------------------------------------------------------------------------- network
 
 
@@ -160,12 +174,16 @@ class Block(nn.Module):
 
 
 class Head(nn.Module):
-    """LayerNorm, a rank-`rank` bottleneck, logits over one codebook."""
+    """A rank-`rank` ReLU bottleneck, then logits over one codebook.
+
+    No LayerNorm in front: the input (h plus the chosen codes' embeddings) then enters the first
+    matrix linearly, so generation computes it for all heads at once and adds one precomputed
+    row per chosen code (FastRunner).
+    """
 
     def __init__(self, d: int, rank: int, codes: int):
         super().__init__()
-        self.net = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, rank), nn.GELU(approximate="tanh"),
-                                 nn.Linear(rank, codes))  # fmt: skip
+        self.net = nn.Sequential(nn.Linear(d, rank), nn.ReLU(), nn.Linear(rank, codes))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
@@ -176,7 +194,9 @@ class MotionGPT(nn.Module):
         super().__init__()
         self.cfg = cfg
         d, k = cfg.width, len(PARTS) * cfg.levels
-        self.audio_in = nn.Sequential(nn.Linear(AUDIO_TOKEN_DIM, d), nn.GELU(approximate="tanh"), nn.Linear(d, d))
+        self.audio_step = nn.Linear(AUDIO_TOKEN_DIM, cfg.audio_rank)
+        self.audio_in = nn.Sequential(nn.Linear((cfg.lookahead + 1) * cfg.audio_rank, d),
+                                      nn.GELU(approximate="tanh"), nn.Linear(d, d))  # fmt: skip
         # One table per (part, level), stacked: code c of chain item i is row i * codes + c.
         self.prev_emb = nn.Embedding(k * cfg.codes, d)  # last step's codes, transformer input
         self.cond_emb = nn.Embedding(k * cfg.codes, d)  # this step's chosen codes, head input
@@ -198,13 +218,20 @@ class MotionGPT(nn.Module):
             nn.init.normal_(m.weight, std=0.02)
 
     # -- inputs
+    def audio_embed(self, audio: torch.Tensor) -> torch.Tensor:
+        """audio (B, T + lookahead, A) -> (B, T, D): step t sees steps t .. t + lookahead."""
+        la = self.cfg.lookahead
+        p = self.audio_step(audio)
+        t = p.shape[1] - la
+        return self.audio_in(torch.cat([p[:, j : j + t] for j in range(la + 1)], -1))
+
     def step_inputs(self, audio: torch.Tensor, prev: torch.Tensor) -> torch.Tensor:
-        """audio (B, T, A), prev codes (B, T, K) with -1 for "nothing before" -> (B, T, D)."""
+        """audio (B, T + lookahead, A), prev codes (B, T, K), -1 = nothing before -> (B, T, D)."""
         valid = prev >= 0
         rows = (prev.clamp(min=0) + self.offsets).long()
         emb = (self.prev_emb(rows) * valid[..., None]).sum(2)
         none = ~valid.any(2, keepdim=True)
-        return self.audio_in(audio) + emb + none * self.start
+        return self.audio_embed(audio) + emb + none * self.start
 
     def _trunk(self, x: torch.Tensor) -> tuple[torch.Tensor, list]:
         t = x.shape[1]
@@ -220,7 +247,11 @@ class MotionGPT(nn.Module):
     # -- training
     def forward(self, audio: torch.Tensor, prev: torch.Tensor, codes: torch.Tensor
                 ) -> torch.Tensor:  # fmt: skip
-        """Teacher-forced logits (B, T, K, codes): audio (B,T,A), prev (B,T,K), codes (B,T,K)."""
+        """Teacher-forced logits (B, T, K, codes) from audio (B, T + lookahead, A), prev codes
+        (B, T, K) and the step's true codes (B, T, K), which the finer heads are fed."""
+        if audio.shape[1] != codes.shape[1] + self.cfg.lookahead:
+            raise GPTError(f"{codes.shape[1]} steps need {codes.shape[1] + self.cfg.lookahead} "
+                           f"audio steps (lookahead {self.cfg.lookahead}), got {audio.shape[1]}")
         h, _ = self._trunk(self.step_inputs(audio, prev))
         cond = self.cond_emb((codes.clamp(min=0) + self.offsets).long())  # (B, T, K, D)
         # Head i sees h plus the embeddings of chain items 0..i-1 of the same step.
@@ -291,7 +322,8 @@ class FastRunner:
         d = self.cfg.width
         # The attention's 1/sqrt(dh) is folded into the query columns.
         q_scale = np.concatenate([np.full(d, 1.0 / math.sqrt(d // self.cfg.heads)), np.ones(2 * d)])
-        self.audio = (f32(w["audio_in.0.weight"].T), f32(w["audio_in.0.bias"]),
+        self.audio = (f32(w["audio_step.weight"].T), f32(w["audio_step.bias"]),
+                      f32(w["audio_in.0.weight"].T), f32(w["audio_in.0.bias"]),
                       after_gelu("audio_in.2"), f32(w["audio_in.2.bias"]))  # fmt: skip
         self.prev_emb, self.cond_emb = f32(w["prev_emb.weight"]), f32(w["cond_emb.weight"])
         self.start, self.pos = f32(w["start"]), f32(w["pos"])
@@ -303,10 +335,17 @@ class FastRunner:
                                 *folded(p + "ln2", p + "mlp.0"), after_gelu(p + "mlp.2"),
                                 f32(w[p + "mlp.2.bias"])))  # fmt: skip
         self.ln_f = (f32(w["ln_f.weight"]), f32(w["ln_f.bias"]))
-        self.heads = [(*folded(f"heads.{i}.net.0", f"heads.{i}.net.1"),
-                       after_gelu(f"heads.{i}.net.3"), f32(w[f"heads.{i}.net.3.bias"]))
-                      for i in range(len(model.heads))]  # fmt: skip
-        self.k = len(model.heads)
+        k, r = len(model.heads), self.cfg.head_rank
+        # All heads' first layers side by side, and for every chain item and code what its
+        # embedding adds to them: a chosen code then costs one row addition.
+        w1 = np.concatenate([w[f"heads.{i}.net.0.weight"].T for i in range(k)], axis=1)
+        self.head_w1, self.head_b1 = f32(w1), f32(np.concatenate(
+            [w[f"heads.{i}.net.0.bias"] for i in range(k)]))  # fmt: skip
+        cond = w["cond_emb.weight"].reshape(k, self.cfg.codes, -1)
+        self.head_add = f32(cond @ w1)  # (K, codes, K * rank)
+        self.head_out = [(slice(i * r, (i + 1) * r), f32(w[f"heads.{i}.net.2.weight"].T),
+                          f32(w[f"heads.{i}.net.2.bias"])) for i in range(k)]  # fmt: skip
+        self.k = k
         self.dh = self.cfg.width // self.cfg.heads
         self.offsets = np.arange(self.k) * self.cfg.codes
 
@@ -318,9 +357,13 @@ class FastRunner:
                         np.full(self.k, -1, np.int64), np.random.default_rng(int(seed)))  # fmt: skip
 
     def audio_embedding(self, audio: np.ndarray) -> np.ndarray:
-        """(n, AUDIO_TOKEN_DIM) -> (n, D) for a whole piece at once (it needs no codes)."""
-        w1, b1, w2, b2 = self.audio
-        return _gelu2(np.asarray(audio, np.float32) @ w1 + b1) @ w2 + b2
+        """(n, AUDIO_TOKEN_DIM) -> (n, D) for a whole piece at once (it needs no codes); the
+        lookahead past the piece's end sees its last step repeated."""
+        ws, bs, w1, b1, w2, b2 = self.audio
+        la, n = self.cfg.lookahead, len(audio)
+        p = pad_future(np.asarray(audio, np.float32), la) @ ws + bs
+        x = np.concatenate([p[j : j + n] for j in range(la + 1)], axis=1)
+        return _gelu2(x @ w1 + b1) @ w2 + b2
 
     def step_input(self, x: np.ndarray, prev: np.ndarray) -> np.ndarray:
         """Audio embedding x (D,) of a step plus the previous step's codes."""
@@ -329,8 +372,8 @@ class FastRunner:
             return x + self.prev_emb[(prev + self.offsets)[valid]].sum(0)
         return x + self.start
 
-    def hidden(self, state: GenState, x: np.ndarray) -> np.ndarray:
-        """Append step input x (D,) to the cache (sliding it when full); returns h (D,)."""
+    def slide(self, state: GenState) -> None:
+        """When the cache is full keep its last `keep` steps, rebuilt from position 0."""
         c = self.cfg
         if len(state.inputs) >= c.window:
             state.inputs = state.inputs[-c.keep :]
@@ -341,6 +384,11 @@ class FastRunner:
             for li, (k, v) in enumerate(kv):
                 state.keys[li, :, :, : c.keep] = k[0].numpy().transpose(0, 2, 1)
                 state.values[li, :, : c.keep] = v[0].numpy()
+
+    def hidden(self, state: GenState, x: np.ndarray) -> np.ndarray:
+        """Append step input x (D,) to the cache (sliding it when full); returns h (D,)."""
+        c = self.cfg
+        self.slide(state)
         n = len(state.inputs)
         state.inputs.append(np.asarray(x, np.float32))
         y = x + self.pos[n]
@@ -358,12 +406,17 @@ class FastRunner:
             y = y + _gelu2(_norm(y) @ w1 + b1) @ w2 + b2
         return _norm(y) * self.ln_f[0] + self.ln_f[1]
 
-    def head_logits(self, i: int, x: np.ndarray) -> np.ndarray:
-        w1, b1, w2, b2 = self.heads[i]
-        return _gelu2(_norm(x) @ w1 + b1) @ w2 + b2
+    def head_inputs(self, h: np.ndarray) -> np.ndarray:
+        """The first-layer pre-activations of all heads (K * rank,) for hidden state h."""
+        return h @ self.head_w1 + self.head_b1
 
-    def cond(self, i: int, code: int) -> np.ndarray:
-        return self.cond_emb[i * self.cfg.codes + code]
+    def head_logits(self, i: int, u: np.ndarray) -> np.ndarray:
+        sl, w2, b2 = self.head_out[i]
+        return np.maximum(u[sl], 0.0) @ w2 + b2
+
+    def choose(self, u: np.ndarray, i: int, code: int) -> None:
+        """Code `code` of chain item i was chosen: the later heads see its embedding."""
+        u += self.head_add[i, code]
 
     def generate(self, state: GenState, audio: np.ndarray, temperature: float = 0.9,
                  top_k: int = 50) -> np.ndarray:  # fmt: skip
@@ -371,26 +424,31 @@ class FastRunner:
         emb = self.audio_embedding(audio)
         out = np.zeros((len(emb), self.k), np.int64)
         for t in range(len(emb)):
-            x = self.hidden(state, self.step_input(emb[t], state.prev))
+            u = self.head_inputs(self.hidden(state, self.step_input(emb[t], state.prev)))
+            draws = state.rng.random(self.k)
             for i in range(self.k):  # along the chain: each head sees the codes chosen before
-                code = sample_logits(self.head_logits(i, x), temperature, top_k, state.rng)
+                code = sample_logits(self.head_logits(i, u), temperature, top_k, draws[i])
                 out[t, i] = code
-                x = x + self.cond(i, code)
+                self.choose(u, i, code)
             state.prev = out[t].copy()
         return out
 
 
-def sample_logits(logits: np.ndarray, temperature: float, top_k: int,
-                  rng: np.random.Generator) -> int:  # fmt: skip
-    """One code: greedy at temperature 0, else softmax(logits / temperature) over the top k."""
+def sample_logits(logits: np.ndarray, temperature: float, top_k: int, draw: float) -> int:
+    """One code: greedy at temperature 0, else softmax(logits / temperature) over the top k,
+    picked by inverting its cumulative sum at the uniform `draw` in [0, 1)."""
     if temperature <= 0:
         return int(np.argmax(logits))
     n = len(logits)
-    idx = np.argpartition(logits, n - top_k)[n - top_k :] if 0 < top_k < n else None
-    z = logits if idx is None else logits[idx]  # argpartition's order is deterministic
-    cum = np.cumsum(np.exp((z - z.max()) * (1.0 / temperature)))
-    pick = min(int(np.searchsorted(cum, rng.random() * cum[-1], side="right")), len(z) - 1)
-    return pick if idx is None else int(idx[pick])
+    srt = np.sort(logits)  # cheaper than argpartition at 512 codes
+    e = logits - srt[-1]
+    e *= 1.0 / temperature
+    np.exp(e, out=e)
+    if 0 < top_k < n:
+        e[logits < srt[n - top_k]] = 0.0
+    cum = np.cumsum(e)
+    # side="right": the first code whose cumulative mass exceeds the draw, never a zeroed one.
+    return int(cum.searchsorted(draw * float(cum[-1]), side="right"))
 
 
 # ----------------------------------------------------------------------------- files

@@ -33,6 +33,7 @@ from gesture.motion_gpt import (
     join_parts,
     load_gpt,
     normalize_steps,
+    pad_future,
     pool_audio,
     save_gpt,
     tokenizer_hash,
@@ -131,14 +132,17 @@ def _read_cache(file: Path, rvq_hash: str, data_hash: str) -> TokenData:
 
 
 class WindowSampler:
-    """Random training windows: audio (B,T,A), previous codes (B,T,K), target codes (B,T,K)."""
+    """Random training windows: audio (B, T + lookahead, A), previous codes (B, T, K), target
+    codes (B, T, K)."""
 
     def __init__(self, split: TokenSplit, norm: FeatureNormalizer, window: int, seed: int,
-                 start_share: float = 0.1):  # fmt: skip
+                 start_share: float = 0.1, lookahead: int = 0):  # fmt: skip
         if not split.codes:
             raise GPTError("no training take has at least two token steps")
         self.codes = split.codes
-        self.audio = [normalize_steps(a, norm) for a in split.audio]
+        self.lookahead = lookahead
+        # A take's end looks ahead into its last step repeated, as a stream piece's end does.
+        self.audio = [pad_future(normalize_steps(a, norm), lookahead) for a in split.audio]
         self.window = min(window, max(len(c) for c in self.codes))
         self.start_share = start_share
         lengths = np.array([len(c) for c in self.codes], float)
@@ -147,11 +151,11 @@ class WindowSampler:
 
     def window_at(self, k: int, s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         c, a = self.codes[k], self.audio[k]
-        w, n = self.window, min(self.window, len(c) - s)
-        audio = np.zeros((w, a.shape[1]), np.float32)
+        w, n, la = self.window, min(self.window, len(c) - s), self.lookahead
+        audio = np.zeros((w + la, a.shape[1]), np.float32)
         prev = np.full((w, c.shape[1]), -1, np.int64)
         target = np.full((w, c.shape[1]), -100, np.int64)  # -100: padding, ignored by the loss
-        audio[:n] = a[s : s + n]
+        audio[: n + la] = a[s : s + n + la]
         target[:n] = c[s : s + n]
         prev[1:n] = c[s : s + n - 1]
         if s > 0:
@@ -212,11 +216,12 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
     opt = torch.optim.AdamW(_param_groups(model, cfg.weight_decay), lr=cfg.lr, betas=(0.9, 0.95))
     if step and state_path.is_file():
         _load_optimizer(opt, state_path)
+    la = model.cfg.lookahead
     train = WindowSampler(data.splits["train"], data.audio_norm, model.cfg.window,
-                          cfg.seed + step, cfg.start_share)  # fmt: skip
+                          cfg.seed + step, cfg.start_share, la)  # fmt: skip
     val_split = data.splits.get("validation")
-    val = (WindowSampler(val_split, data.audio_norm, model.cfg.window, 0).fixed(cfg.val_windows)
-           if val_split is not None and val_split.codes else None)  # fmt: skip
+    val = (WindowSampler(val_split, data.audio_norm, model.cfg.window, 0, lookahead=la)
+           .fixed(cfg.val_windows) if val_split is not None and val_split.codes else None)  # fmt: skip
     meta = {"rvq_hash": data.rvq_hash, "rvq_step": tok_meta.get("step"),
             "data_hash": data.data_hash, "data": sources, "train_config": asdict(cfg),
             "train_steps": data.splits["train"].steps}  # fmt: skip

@@ -65,9 +65,12 @@ def _audio(frames: int, seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).normal(size=(frames, FEATURE_DIM)).astype(np.float32)
 
 
+LA = TINY.lookahead
+
+
 def _inputs(t: int, seed: int = 0):
     rng = np.random.default_rng(seed)
-    audio = torch.from_numpy(rng.normal(size=(1, t, AUDIO_TOKEN_DIM)).astype(np.float32))
+    audio = torch.from_numpy(rng.normal(size=(1, t + LA, AUDIO_TOKEN_DIM)).astype(np.float32))
     codes = torch.from_numpy(rng.integers(0, CODES, (1, t, K)))
     prev = torch.full_like(codes, -1)
     prev[:, 1:] = codes[:, :-1]
@@ -83,14 +86,18 @@ def test_changing_a_future_step_leaves_past_logits_unchanged(generator):
     with torch.no_grad():
         base = model(audio, prev, codes)
         a2, p2, c2 = audio.clone(), prev.clone(), codes.clone()
-        a2[:, 5] += 3.0
+        a2[:, 5 + LA] += 3.0  # step 5's farthest lookahead
         c2[:, 5] = (c2[:, 5] + 1) % CODES
         p2[:, 6] = c2[:, 5]
         changed = model(a2, p2, c2)
+        codes_only = model(audio, p2, c2)
     assert torch.allclose(base[:, :5], changed[:, :5], atol=1e-6)
     assert not torch.allclose(base[:, 5:], changed[:, 5:], atol=1e-3)
-    # Within step 5, head 0 sees only the audio and the past; later heads also see the new codes.
-    assert not torch.allclose(base[:, 5, 0], changed[:, 5, 0], atol=1e-3)
+    # Within step 5, head 0 sees no code of step 5; the later heads see the changed ones.
+    assert torch.allclose(base[:, 5, 0], codes_only[:, 5, 0], atol=1e-6)
+    assert not torch.allclose(base[:, 5, 1:], codes_only[:, 5, 1:], atol=1e-3)
+    with pytest.raises(GPTError, match="audio steps"):
+        model(audio[:, :-1], prev, codes)
 
 
 def test_numpy_step_matches_torch_forward_also_after_the_window_slides(generator):
@@ -99,15 +106,15 @@ def test_numpy_step_matches_torch_forward_also_after_the_window_slides(generator
     t = w + 3
     audio, prev, codes = _inputs(t, seed=4)
     state = run.new_state(0)
-    emb = run.audio_embedding(audio[0].numpy())
+    emb = run.audio_embedding(audio[0].numpy())  # t + LA steps; the first t have real futures
     fast = np.zeros((t, K, CODES), np.float32)
     for s in range(t):
-        x = run.hidden(state, run.step_input(emb[s], prev[0, s].numpy()))
+        u = run.head_inputs(run.hidden(state, run.step_input(emb[s], prev[0, s].numpy())))
         for i in range(K):
-            fast[s, i] = run.head_logits(i, x)
-            x = x + run.cond(i, int(codes[0, s, i]))
+            fast[s, i] = run.head_logits(i, u)
+            run.choose(u, i, int(codes[0, s, i]))
     with torch.no_grad():
-        first = model(audio[:, :w], prev[:, :w], codes[:, :w])[0].numpy()
+        first = model(audio[:, : w + LA], prev[:, :w], codes[:, :w])[0].numpy()
         lo = w - keep  # after the slide the cache holds steps lo.. at positions 0..
         slid = model(audio[:, lo:], prev[:, lo:], codes[:, lo:])[0].numpy()
     assert np.allclose(fast[:w], first, atol=1e-4)
@@ -132,7 +139,7 @@ def test_tiny_model_overfits_a_short_sequence(tmp_path):
     rng = np.random.default_rng(5)
     n = 16
     codes = rng.integers(0, CODES, (n, K))
-    audio = rng.normal(size=(n, AUDIO_TOKEN_DIM)).astype(np.float32)
+    audio = rng.normal(size=(n, AUDIO_TOKEN_DIM)).astype(np.float32)  # raw = normalized here
     data = TokenData({"train": TokenSplit(["a"], [codes], [audio]),
                       "validation": TokenSplit([], [], [])}, _identity_norm(), "x", "y")  # fmt: skip
     cfg = GPTTrainConfig(steps=100, batch=8, lr=1e-2, warmup=10, weight_decay=0.0, eval_every=50)
@@ -176,13 +183,18 @@ def test_streaming_two_halves_continues_the_one_shot_generation(generator, tok):
     s.generate(x[:44])  # a multiple of 4 frames: the same token grid as one shot
     s.generate(x[44:])
     for p in ("body", "arms"):
-        assert np.array_equal(s.codes[p], one[p])
+        assert s.codes[p].shape == one[p].shape
+        # Identical until the first piece's end starts to look ahead past the seam.
+        assert np.array_equal(s.codes[p][:, : 11 - LA], one[p][:, : 11 - LA])
+    m = tok.decode(s.codes)
+    step = np.abs(np.diff(m.joint_pos, axis=0)).max(1)
+    assert step[43] <= np.delete(step, 43).max() + 1e-9
     # Any other split: ceil per piece, and decoding shows no jump at the seam beyond the largest
     # frame-to-frame step elsewhere in the motion (the stated bound).
     s = generator.stream(seed=2)
     a, b = s.generate(x[:30]), s.generate(x[30:])
     assert a["arms"].shape[1] == 8 and b["arms"].shape[1] == -(-(len(x) - 30) // 4)
-    assert np.array_equal(a["arms"][:, :7], one["arms"][:, :7])  # same context up to the seam
+    assert np.array_equal(a["arms"][:, : 7 - LA], one["arms"][:, : 7 - LA])
     m = tok.decode(s.codes)
     step = np.abs(np.diff(m.joint_pos, axis=0)).max(1)
     seam = 8 * 4 - 1  # frames seam-1 -> seam
