@@ -237,7 +237,8 @@ _MARKUP = re.compile(r"[*_`#>\[\]{}|~^<]+")
 _LIST_ITEM = re.compile(r"^\s*(?:[-•*]|\d+[.)])\s+", re.MULTILINE)
 _LETTER = re.compile(r"\b(dear\s+\w+|sincerely|best regards|kind regards|yours truly)\b[,!.]?",
                      re.IGNORECASE)  # fmt: skip
-_ROLE = re.compile(r"^\s*(?:robot|g1|assistant|user)\s*:\s*", re.IGNORECASE | re.MULTILINE)
+_ROLE = re.compile(r"^\s*(?:robot|g1|assistant|user|person|answer|question|a|q)\s*:\s*",
+                   re.IGNORECASE | re.MULTILINE)  # fmt: skip
 _SENTENCE = re.compile(r"(?<=[.!?])\s+")
 FALLBACK_REPLY = "Sorry, I lost my words there. Could you say that again?"
 
@@ -252,7 +253,7 @@ def clean_reply(text: str) -> str:
     t = re.sub(r"[^\x20-\x7E\n]", "", t)  # emoji and other symbols piper cannot say
     t = re.sub(r"\s+", " ", t).strip()
     t = re.sub(r"\s+([.,!?;:])", r"\1", t)  # space left before punctuation by removals
-    sentences = [s.strip() for s in _SENTENCE.split(t) if s.strip()]
+    sentences = _without_repeats([s.strip() for s in _SENTENCE.split(t) if s.strip()])
     out: list[str] = []
     words = 0
     for s in sentences[:MAX_SENTENCES]:
@@ -267,6 +268,31 @@ def clean_reply(text: str) -> str:
     if reply and reply[-1] not in ".!?":
         reply += "."
     return reply if len(reply.split()) >= 1 and any(c.isalpha() for c in reply) else FALLBACK_REPLY
+
+
+def _norm(clause: str) -> str:
+    return re.sub(r"[^a-z0-9' ]", "", clause.lower()).strip()
+
+
+def _without_repeats(sentences: list[str]) -> list[str]:
+    """Drop clauses and sentences the reply already said (small models loop: "sorry, sorry")."""
+    seen: set[str] = set()
+    out = []
+    for sentence in sentences:
+        end = sentence[-1] if sentence[-1] in ".!?" else ""
+        body = sentence[:-1] if end else sentence
+        kept = []
+        for clause in re.split(r"(?<=,)\s+", body):
+            key = _norm(clause)
+            if key and key in seen:
+                continue
+            seen.add(key)
+            kept.append(clause)
+        if kept:
+            text = " ".join(kept).rstrip(",;: ")
+            if any(c.isalpha() for c in text):
+                out.append(text + (end or "."))
+    return out
 
 
 _COMMON_ENGLISH = frozenset(

@@ -270,7 +270,9 @@ class Session:
     """One simulated G1 talking, turn after turn, on one recorded timeline."""
 
     def __init__(self, config: SessionConfig = SessionConfig(), record: str | Path | None = None,
-                 *, report: Callable[[str], None] | None = None):  # fmt: skip
+                 *, report: Callable[[str], None] | None = None, synthesizer=None,
+                 llm=None):  # fmt: skip
+        """`synthesizer` / `llm`: already loaded models to use instead of loading new ones."""
         from agent.tts import get_tts
         from control.rollout import make_controller
         from control.sim import G1Sim, SimConfig
@@ -287,8 +289,8 @@ class Session:
             from agent.recorder import Recorder
 
             self.recorder = Recorder(self.record_path, self.sim.model, ghost=config.ghost)
-        self._synth = None
-        self._llm = None
+        self._synth = synthesizer
+        self._llm = llm
         self.player = None
         if config.realtime:
             from agent.playback import Player
@@ -318,24 +320,10 @@ class Session:
     # ------------------------------------------------------------------ lazy models
     @property
     def synthesizer(self):
-        """The gesture synthesizer (loads the retriever and the models once)."""
+        """The gesture synthesizer (loads the retriever and the models once per process)."""
         if self._synth is None:
-            from gesture.synthesize import GestureSynthesizer
-
-            library = None
-            if self.config.library is not None:
-                from gesture.library import load_library
-
-                library = load_library(self.config.library)
-            beats = self.config.beats
-            if beats:
-                try:
-                    self._synth = GestureSynthesizer(library, seed=self.config.seed, beats=True)
-                except UserError as exc:  # no Motion-GPT checkpoint: semantic gestures only
-                    self.report(f"note: beat gestures off ({exc})")
-                    beats = False
-            if not beats:
-                self._synth = GestureSynthesizer(library, seed=self.config.seed, beats=False)
+            self._synth = get_synthesizer(self.config.library, self.config.beats,
+                                          self.config.seed, self.report)  # fmt: skip
         return self._synth
 
     @property
@@ -664,6 +652,40 @@ class Session:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self.close(graceful=exc_type is None)
+
+
+_SYNTHESIZERS: dict[tuple, object] = {}
+_SYNTH_LOCK = threading.Lock()
+
+
+def get_synthesizer(library: Path | None = None, beats: bool = True, seed: int = 0,
+                    report: Callable[[str], None] | None = None):  # fmt: skip
+    """One GestureSynthesizer per (library, beats, seed) and process (loading takes seconds).
+
+    Without a Motion-GPT checkpoint the beats are turned off (reported once): semantic gestures
+    from the library only.
+    """
+    from gesture.synthesize import GestureSynthesizer
+
+    key = (str(Path(library).resolve()) if library else None, beats, seed)
+    with _SYNTH_LOCK:
+        if key not in _SYNTHESIZERS:
+            lib = None
+            if library is not None:
+                from gesture.library import load_library
+
+                lib = load_library(library)
+            synth = None
+            if beats:
+                try:
+                    synth = GestureSynthesizer(lib, seed=seed, beats=True)
+                except UserError as exc:  # no Motion-GPT checkpoint: semantic gestures only
+                    if report is not None:
+                        report(f"note: beat gestures off ({exc})")
+            if synth is None:
+                synth = GestureSynthesizer(lib, seed=seed, beats=False)
+            _SYNTHESIZERS[key] = synth
+        return _SYNTHESIZERS[key]
 
 
 def _rest(seconds: float) -> G1Motion:

@@ -36,3 +36,45 @@ def test_default_model_answers_and_remembers():
         assert reply and len(reply.split()) <= 40
     assert [u for u, _ in llm.conversation.turns] == ["How are you?", "Bye!"]
     assert llm.prompt("x").startswith(llm.prefix)  # the fixed prefix stays cacheable
+
+
+def test_clean_reply_drops_repeated_clauses_and_role_letters():
+    assert clean_reply("A: Why, I'm sorry, I'm sorry, I'm sorry. I'm sorry. Yes!") == (
+        "Why, I'm sorry. Yes!")
+    assert clean_reply("I am a robot. I am a robot. I like tea.") == "I am a robot. I like tea."
+
+
+def test_reply_ok_is_the_benchmark_rule():
+    from agent.llm import reply_ok
+
+    assert reply_ok("Hello! I am G1. Nice to meet you.")
+    for bad in ("One. Two. Three. Four.", "**Hi** there", "Dear Sam, I am fine.",
+                "Bonjour mon ami.", "See https://x.org now.", FALLBACK_REPLY, "",
+                " ".join(["word"] * 41) + "."):
+        assert not reply_ok(bad), bad
+
+
+def test_transcript_style_prompt_keeps_a_fixed_prefix(monkeypatch):
+    from agent import llm as llm_module
+
+    class Fake:  # llama.cpp stand-in: records what would be evaluated
+        metadata = {}
+
+        def __init__(self, **kwargs):
+            self.calls = []
+
+        def create_completion(self, prompt, **kwargs):
+            self.calls.append(prompt)
+            return {"choices": [{"text": ""}]}
+
+    import llama_cpp
+
+    monkeypatch.setattr(llama_cpp, "Llama", Fake)
+    gguf = llm_module.default_model_path()
+    llm = LocalLLM(LLMConfig(model=gguf, style="transcript", memory_turns=1))
+    assert llm.llm.calls == [llm.prefix]  # warmed: the prefix is in the KV cache at load
+    llm.remember("Hi", "Hello there.")
+    p = llm.prompt("How are you?")
+    assert p.startswith(llm.prefix) and p.endswith("Person: Hi\nG1: Hello there.\n"
+                                                   "Person: How are you?\nG1:")
+    assert llm.stop == ["\n", "Person:"]

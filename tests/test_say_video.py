@@ -1,0 +1,32 @@
+"""`g1talk say --video`: the recording and an MP4 with the speech; a bad -o is one line."""
+
+import subprocess
+import sys
+
+from typer.testing import CliRunner
+
+from agent.cli import app
+from agent.recording import read_recording
+
+
+def test_say_writes_a_recording_and_a_video_with_sound(tmp_path):
+    from agent.video import probe_mp4
+
+    out, video = tmp_path / "hi.rrd", tmp_path / "hi.mp4"
+    result = CliRunner().invoke(app, ["say", "Hi, I am G1.", "-o", str(out), "--video",
+                                      str(video), "--controller", "baseline"])  # fmt: skip
+    assert result.exit_code == 0, (result.output, result.exception)
+    words = [w for _, _, w in read_recording(out, "speech").texts("/speech/words")]
+    assert words == ["Hi", "I", "am", "G", "one"]
+    t_end = read_recording(out, "joints/left_elbow").scalars("joints/left_elbow/sim")[0][-1]
+    info = probe_mp4(video)
+    assert info.audio_rate and info.audio_duration_s > 1.0
+    assert abs(info.frames / info.fps - t_end) < 0.1  # the whole recording, at 25 frames/s
+
+
+def test_say_with_a_bad_out_is_one_line_exit_2(tmp_path):
+    bad = subprocess.run([sys.executable, "-m", "agent.cli", "say", "Hello", "-o",
+                          str(tmp_path / "no" / "x.rrd")], capture_output=True, text=True,
+                         timeout=120)  # fmt: skip
+    assert bad.returncode == 2 and bad.stderr.strip().startswith("error: -o")
+    assert len(bad.stderr.strip().splitlines()) == 1

@@ -1,0 +1,186 @@
+"""The agent's session: dialogue files, the streamed turn pipeline, recordings, falls, Ctrl-C."""
+
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from agent.dialogue import DialogueError, load_dialogue, parse_dialogue
+from agent.llm import FALLBACK_REPLY
+from agent.recording import read_recording
+from agent.session import ReplyStreamer, Session, SessionConfig, TurnCallbacks
+
+BASELINE = SessionConfig(controller="baseline", beats=False)
+
+
+@pytest.fixture(scope="module")
+def synthesizer():
+    from gesture.synthesize import GestureSynthesizer
+
+    return GestureSynthesizer(beats=False)
+
+
+# ----------------------------------------------------------------------------- dialogue files
+
+
+def test_dialogue_forms_and_pauses():
+    d = parse_dialogue("title: t\npause: 0.5\nturns:\n  - user: Hi there\n"
+                       "  - robot: Hello!\n    pause: 1.25\n")
+    assert d.title == "t"
+    assert [(t.role, t.text, t.pause, t.line) for t in d.turns] == [
+        ("user", "Hi there", 0.5, 4), ("robot", "Hello!", 1.25, 5)]
+    assert d.needs_llm
+    plain = parse_dialogue("- robot: One.\n- robot: Two.\n")
+    assert [t.text for t in plain.turns] == ["One.", "Two."] and not plain.needs_llm
+
+
+@pytest.mark.parametrize("text, line, what", [
+    ("- user: hi\n- robot:\n", 2, "needs text"),
+    ("turns:\n  - user: a\n  - robat: b\n", 3, "unknown turn key 'robat'"),
+    ("- user: a\n  robot: b\n", 2, "both"),
+    ("- user: a\n- just text\n", 2, "a turn must be"),
+    ("- robot: a\n  pause: soon\n", 2, "pause"),
+    ("title: x\n", 1, "no 'turns:'"),
+    ("- user: [unclosed\n- robot: b\n", 2, "not valid YAML"),
+    ("", 1, "empty"),
+])
+def test_dialogue_errors_name_the_line(text, line, what):
+    with pytest.raises(DialogueError) as exc:
+        parse_dialogue(text, "show.yaml")
+    assert str(exc.value).startswith(f"show.yaml:{line}: ")
+    assert what in str(exc.value)
+
+
+def test_bundled_demo_mixes_user_and_robot_turns():
+    from agent.commands.agent import DEMO_DIALOGUE, data_file
+
+    d = load_dialogue(data_file(DEMO_DIALOGUE))
+    assert 3 <= len(d.turns) <= 4 and {t.role for t in d.turns} == {"user", "robot"}
+
+
+def test_cli_run_with_a_bad_dialogue_is_one_line_exit_2(tmp_path):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("- robot: fine\n- robot: also fine\n- narrator: no\n")
+    proc = subprocess.run([sys.executable, "-m", "agent.cli", "run", str(bad), "-o",
+                           str(tmp_path / "x.rrd")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"error: {bad}:3: unknown turn key 'narrator'; a turn is 'user: text' or 'robot: text' "
+        "(optionally with 'pause: seconds')"]
+    assert not (tmp_path / "x.rrd").exists()
+
+
+# ----------------------------------------------------------------------------- reply streaming
+
+
+def test_reply_streamer_emits_sentences_as_they_complete_and_stops_at_the_budget():
+    r = ReplyStreamer()
+    assert r.feed("Hello the") == []
+    assert r.feed("re! I am G1") == ["Hello there!"]
+    assert r.feed(". **Nice** to ") == ["I am G1."]
+    assert r.feed("meet you. And more") == ["Nice to meet you."]
+    assert r.full  # three sentences: the model can stop
+    assert r.finish() == [] and r.reply == "Hello there! I am G1. Nice to meet you."
+
+
+def test_reply_streamer_drops_a_sentence_cut_by_the_token_limit():
+    r = ReplyStreamer()
+    r.feed("I like music. It makes me feel")
+    assert r.finish(truncated=True) == [] and r.reply == "I like music."
+    empty = ReplyStreamer()
+    empty.feed("*** ")
+    assert empty.finish() == [FALLBACK_REPLY]
+
+
+# ----------------------------------------------------------------------------- the pipeline
+
+
+def test_two_turn_dialogue_makes_a_consistent_recording(tmp_path, synthesizer):
+    path = tmp_path / "two.yaml"
+    path.write_text("- robot: Hello there! Let me wave at you.\n  pause: 0.4\n"
+                    "- robot: This is a big idea.\n")
+    out = tmp_path / "two.rrd"
+    sentences = []
+    with Session(BASELINE, out, synthesizer=synthesizer) as s:
+        results = s.run_dialogue(load_dialogue(path), TurnCallbacks(on_sentence=sentences.append))
+    assert [r.reply for r in results] == ["Hello there! Let me wave at you.", "This is a big idea."]
+    assert sentences == ["Hello there!", "Let me wave at you.", "This is a big idea."]
+    first, second = results
+    # One timeline: the second turn starts after the first one's speech, return to rest and pause.
+    assert second.start >= first.start + first.speech_s + 0.4
+
+    audio = read_recording(out, "audio").audio("/audio")
+    assert [round(t, 3) for t, _ in audio] == [round(first.start, 3), round(second.start, 3)]
+    words = read_recording(out, "speech").texts("/speech/words")
+    assert [w for _, _, w in words] == ["Hello", "there", "Let", "me", "wave", "at", "you",
+                                        "This", "is", "a", "big", "idea"]
+    for r, (lo, hi) in zip(results, ((0, 7), (7, 12))):
+        times = [t for t, _, _ in words[lo:hi]]
+        assert r.start <= min(times) and max(times) <= r.start + r.speech_s
+    events = read_recording(out, "events")
+    gestures = events.texts("/events/gesture")
+    assert gestures, "no gesture events recorded"
+    assert {round(t, 3) for t, _, _ in gestures} == {round(t, 3) for r in results
+                                                      for t, _ in r.gestures}
+    turns = events.texts("/events/turn")
+    assert [round(t, 3) for t, _, _ in turns] == [round(first.start, 3), round(second.start, 3)]
+    joints = read_recording(out, "joints/right_shoulder_pitch")
+    t_sim, q_sim = joints.scalars("joints/right_shoulder_pitch/sim")
+    t_ref, q_ref = joints.scalars("joints/right_shoulder_pitch/reference")
+    assert np.allclose(np.diff(t_sim), 0.02, atol=1e-6)  # every 50 Hz frame, no gap, no repeat
+    assert len(t_ref) == len(t_sim) and t_sim[0] == 0.0
+    assert t_sim[-1] > second.start + second.speech_s
+    # The arm moves during the turns (reference and the tracked robot) and rests before them.
+    during = (t_ref > first.start) & (t_ref < first.start + first.speech_s)
+    assert np.ptp(q_ref[during]) > 0.1 and np.ptp(q_sim[during]) > 0.05
+    assert np.ptp(q_ref[t_ref < first.start - 0.1]) < 1e-9
+    _, err = read_recording(out, "tracking").scalars("tracking/error")
+    assert np.all(np.isfinite(err))
+
+
+def test_a_fall_is_logged_and_the_session_goes_on(tmp_path, synthesizer):
+    out = tmp_path / "fall.rrd"
+    with Session(BASELINE, out, synthesizer=synthesizer) as s:
+        s.sim.apply_push(np.array([900.0, 0.0, 0.0]))  # shoved hard: it must go down
+        s.idle(1.5)
+        assert s.falls >= 1
+        result = s.say("I am fine.")
+        assert result.falls == 0 and not s.sim.fell
+    falls = read_recording(out, "events").texts("/events/fall")
+    assert falls and "reset standing" in falls[0][2]
+    assert len(read_recording(out, "audio").audio("/audio")) == 1
+
+
+def test_ctrl_c_during_a_turn_leaves_a_finalized_recording(tmp_path, synthesizer):
+    out = tmp_path / "interrupted.rrd"
+
+    def interrupt(sentence):
+        os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        with Session(BASELINE, out, synthesizer=synthesizer) as s:
+            s.say("I will be interrupted. This sentence may never finish, "
+                  "and neither will this one.", TurnCallbacks(on_sentence=interrupt))
+    assert read_recording(out, "events").texts("/events/turn")
+    assert read_recording(out, "audio").audio("/audio"), "the audio said before Ctrl-C is kept"
+    t, _ = read_recording(out, "joints/left_elbow").scalars("joints/left_elbow/sim")
+    assert len(t) > 0
+
+
+def test_no_audio_device_does_not_crash_real_time_mode(tmp_path, synthesizer, monkeypatch):
+    import agent.playback as playback
+
+    monkeypatch.setattr(playback, "output_device",
+                        lambda: playback.OutputDevice(False, "no audio output device"))
+    monkeypatch.setattr(playback, "_reported", False)
+    notes = []
+    cfg = SessionConfig(controller="baseline", beats=False, realtime=True)
+    with Session(cfg, tmp_path / "rt.rrd", synthesizer=synthesizer, report=notes.append) as s:
+        r = s.say("Hi.")
+        s.say("Bye.")
+    assert r.reply == "Hi." and r.speech_s > 0
+    assert len([n for n in notes if n.startswith("audio:")]) == 1
