@@ -71,7 +71,7 @@ class SessionConfig:
     mute: bool = False  # real-time mode without playing audio
     seed: int = 0
     ghost: bool = True  # record the reference pose as a translucent robot
-    llm_threads: int = 2
+    llm_threads: int = 1  # the other stages run beside it (README: "Which LLM")
     robot: RobotConfig = RobotConfig()
 
 
