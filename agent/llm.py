@@ -96,13 +96,19 @@ class LLMConfig:
 
 @dataclass
 class Conversation:
-    """The last few exchanges, oldest first."""
+    """The last few exchanges, oldest first.
+
+    The window is cut in blocks: past `keep` exchanges it drops back to the newest keep // 2.
+    In between, each prompt extends the previous one, so llama.cpp re-evaluates only the new
+    reply and question instead of the whole history (prompt evaluation dominates a turn here).
+    """
 
     turns: list[tuple[str, str]] = field(default_factory=list)  # (user, robot)
 
     def add(self, user: str, robot: str, keep: int) -> None:
         self.turns.append((user, robot))
-        del self.turns[:-keep]
+        if len(self.turns) > keep:
+            del self.turns[: len(self.turns) - max(1, keep // 2)]
 
 
 class LocalLLM:

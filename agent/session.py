@@ -576,6 +576,7 @@ class Session:
             if interrupted:
                 for t in threads:
                     t.join(timeout=2.0)
+                self._stop.clear()  # the session itself can go on (or close) after this turn
         return result
 
     def _player_hook(self, audio_start: dict[int, object]):

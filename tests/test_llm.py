@@ -34,7 +34,7 @@ def test_default_model_answers_and_remembers():
     for q in ("Hello!", "How are you?", "Bye!"):
         reply = llm.reply(q)
         assert reply and len(reply.split()) <= 40
-    assert [u for u, _ in llm.conversation.turns] == ["How are you?", "Bye!"]
+    assert [u for u, _ in llm.conversation.turns] == ["Bye!"]  # past 2: back to the newest 1
     assert llm.prompt("x").startswith(llm.prefix)  # the fixed prefix stays cacheable
 
 
@@ -78,3 +78,15 @@ def test_transcript_style_prompt_keeps_a_fixed_prefix(monkeypatch):
     assert p.startswith(llm.prefix) and p.endswith("Person: Hi\nG1: Hello there.\n"
                                                    "Person: How are you?\nG1:")
     assert llm.stop == ["\n", "Person:"]
+
+
+def test_memory_window_is_cut_in_blocks_so_prompts_extend_each_other():
+    from agent.llm import Conversation
+
+    c = Conversation()
+    kept = []
+    for k in range(7):
+        c.add(f"q{k}", f"a{k}", keep=4)
+        kept.append([u for u, _ in c.turns])
+    assert kept[3] == ["q0", "q1", "q2", "q3"]
+    assert kept[4] == ["q3", "q4"] and kept[6] == ["q3", "q4", "q5", "q6"]

@@ -269,7 +269,10 @@ def chat(
                     if not _chat_command(line, session, path):
                         break
                     continue
-                printer.turn(session.respond(line, printer.callbacks, pause=0.3))
+                try:
+                    printer.turn(session.respond(line, printer.callbacks, pause=0.3))
+                except UserError as exc:  # one bad turn does not end the chat
+                    console.print(f"[red]error:[/] {exc}", highlight=False)
         console.print(f"bye ({len(session.turns)} turns"
                       + (f", recorded in {record})" if record else ")"))  # fmt: skip
     finally:
