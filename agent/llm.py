@@ -212,6 +212,12 @@ class LocalLLM:
             yield choice["text"]
 
     def remember(self, user_text: str, reply: str) -> None:
+        """Keep the exchange in the memory window, unless the reply repeats a remembered one:
+        small models copy their last answers ("I can help you with that.") into every later
+        reply once a repeat is in the prompt, so a repeat is never put there."""
+        said = {_norm(r) for _, r in self.conversation.turns}
+        if _norm(reply) in said or reply == FALLBACK_REPLY:
+            return
         self.conversation.add(user_text, reply, self.config.memory_turns)
 
     def count_tokens(self, text: str) -> int:

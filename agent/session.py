@@ -304,7 +304,8 @@ class Session:
         self._frames_since_flush = 0
         self._wall0: float | None = None  # real-time: wall clock of session time 0
         self._closed = False
-        self._stop = threading.Event()
+        self._stop = threading.Event()  # stops the stepping (Ctrl-C, errors, stop())
+        self._turn_stop: threading.Event | None = None
         # The robot starts at rest, standing; the reference root is anchored where it stands.
         from gesture.synthesize import rest_motion
 
@@ -448,7 +449,8 @@ class Session:
         llm = self.llm if role == "user" else None
         tts = self.tts
         index = len(self.turns)
-        stop = self._stop
+        stop = threading.Event()  # this turn's stages end when it is set (never cleared)
+        self._turn_stop = stop
         wall0 = time.perf_counter()
         stats = {"first_audio": None, "first_motion": None, "llm_s": 0.0, "tokens": 0, "raw": ""}
         streamer = ReplyStreamer()
@@ -569,6 +571,7 @@ class Session:
                 t.join(timeout=5.0)
         except BaseException:
             interrupted = True  # Ctrl-C or a stage's error: stop the stages, keep what was said
+            stop.set()
             self._stop.set()
             raise
         finally:
@@ -613,6 +616,8 @@ class Session:
     def stop(self) -> None:
         """Ask a running turn to stop at the next frame (from another thread)."""
         self._stop.set()
+        if self._turn_stop is not None:
+            self._turn_stop.set()
 
     # ------------------------------------------------------------------ dialogue files
     def run_dialogue(self, dialogue, callbacks: TurnCallbacks | None = None) -> list[TurnResult]:

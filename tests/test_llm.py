@@ -90,3 +90,25 @@ def test_memory_window_is_cut_in_blocks_so_prompts_extend_each_other():
         kept.append([u for u, _ in c.turns])
     assert kept[3] == ["q0", "q1", "q2", "q3"]
     assert kept[4] == ["q3", "q4"] and kept[6] == ["q3", "q4", "q5", "q6"]
+
+
+def test_a_repeated_reply_is_not_remembered(monkeypatch):
+    import llama_cpp
+
+    class Fake:
+        metadata = {}
+
+        def __init__(self, **kwargs):
+            pass
+
+        def create_completion(self, prompt, **kwargs):
+            return {"choices": [{"text": ""}]}
+
+    monkeypatch.setattr(llama_cpp, "Llama", Fake)
+    from agent import llm as llm_module
+
+    llm = LocalLLM(LLMConfig(model=llm_module.default_model_path(), style="transcript"))
+    llm.remember("Hi", "I can help you with that.")
+    llm.remember("Do you like music?", "I can help you with that!")
+    llm.remember("Why?", FALLBACK_REPLY)
+    assert [u for u, _ in llm.conversation.turns] == ["Hi"]

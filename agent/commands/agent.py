@@ -460,6 +460,7 @@ def bench_soak(
         "rss_growth_mb": round(rss[-1] - rss[0], 1),  # from after the first turn to the end
         "rss_start_mb": round(rss[0], 1),
         "rss_max_mb": round(max(rss), 1),
+        "rss_every_10_turns_mb": [round(x, 1) for x in rss[9::10]],
         "session_s": round(session_s, 1),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
