@@ -50,6 +50,8 @@ def library() -> GestureLibrary:
 
 @pytest.fixture(scope="module")
 def retriever(library, cache_dir) -> R.GestureRetriever:
+    # Other test modules of this process may have embedded the library already (in memory).
+    R._VECTOR_CACHE.clear()
     return R.GestureRetriever(library)
 
 
