@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import dataclasses
 import queue
+from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import wait as wait_futures
 import re
 import sys
 import threading
@@ -228,9 +230,13 @@ class _Failed:
 _DONE = object()
 
 
-def _stage(name: str, work: Callable[[Callable[[object], None]], None], out: queue.Queue,
-           stop: threading.Event) -> threading.Thread:  # fmt: skip
-    """Run `work(put)` on a daemon thread; its end (or its exception) goes down `out`."""
+def _stage(pool: ThreadPoolExecutor, work: Callable[[Callable[[object], None]], None],
+           out: queue.Queue) -> Future:  # fmt: skip
+    """Run `work(put)` on one of the session's stage threads; its end (or error) goes down `out`.
+
+    The threads live as long as the session: a new thread per stage and turn made the C
+    allocator hand out fresh arenas and the memory grew turn after turn.
+    """
 
     def run() -> None:
         try:
@@ -239,9 +245,7 @@ def _stage(name: str, work: Callable[[Callable[[object], None]], None], out: que
         except BaseException as exc:  # noqa: BLE001 - handed to the main thread, re-raised there
             out.put(_Failed(exc))
 
-    t = threading.Thread(target=run, name=f"g1talk-{name}", daemon=True)
-    t.start()
-    return t
+    return pool.submit(run)
 
 
 def _items(q: queue.Queue, stop: threading.Event,
@@ -304,6 +308,8 @@ class Session:
         self._frames_since_flush = 0
         self._wall0: float | None = None  # real-time: wall clock of session time 0
         self._closed = False
+        # One thread per stage (text, speech, motion), kept for the whole session.
+        self._pool = ThreadPoolExecutor(3, thread_name_prefix="g1talk-stage")
         self._stop = threading.Event()  # stops the stepping (Ctrl-C, errors, stop())
         self._turn_stop: threading.Event | None = None
         # The robot starts at rest, standing; the reference root is anchored where it stands.
@@ -519,9 +525,9 @@ class Session:
             if not stop.is_set():
                 put((None, turn.finish()))
 
-        threads = [_stage("text", text_stage, q_text, stop),
-                   _stage("speech", speech_stage, q_speech, stop),
-                   _stage("motion", motion_stage, q_motion, stop)]  # fmt: skip
+        threads = [_stage(self._pool, text_stage, q_text),
+                   _stage(self._pool, speech_stage, q_speech),
+                   _stage(self._pool, motion_stage, q_motion)]  # fmt: skip
         result = TurnResult(index, role, text, "", 0.0, 0.0, 0.0, None, None)
         self.turns.append(result)
         chunks: list = []
@@ -567,8 +573,7 @@ class Session:
                                                   self._player_hook(audio_start))  # fmt: skip
                 else:
                     result.falls += self._step_to(self.ref.end, cb, self._player_hook(audio_start))
-            for t in threads:
-                t.join(timeout=5.0)
+            wait_futures(threads, timeout=5.0)
         except BaseException:
             interrupted = True  # Ctrl-C or a stage's error: stop the stages, keep what was said
             stop.set()
@@ -577,8 +582,7 @@ class Session:
         finally:
             self._finish_turn(result, chunks, t_turn, stats, streamer, wall0)
             if interrupted:
-                for t in threads:
-                    t.join(timeout=2.0)
+                wait_futures(threads, timeout=2.0)
                 self._stop.clear()  # the session itself can go on (or close) after this turn
         return result
 
@@ -648,6 +652,7 @@ class Session:
                 self.log_event(self.time, f"session end: {len(self.turns)} turns, "
                                f"{self.falls} falls", kind="session")  # fmt: skip
         finally:
+            self._pool.shutdown(wait=False, cancel_futures=True)
             if self.player is not None:
                 self.player.wait()
             if self.recorder is not None:
