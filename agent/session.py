@@ -137,7 +137,7 @@ class ReplyStreamer:
         return self._emit(" ".join(parts[:-1]), complete=False)
 
     def finish(self, truncated: bool = False) -> list[str]:
-        """The rest of the reply; a sentence cut off by the token limit is dropped if others exist."""
+        """The rest of the reply (a sentence cut off by the token limit goes if others exist)."""
         from agent.llm import FALLBACK_REPLY, clean_reply
 
         text = self.raw.strip()
@@ -198,7 +198,7 @@ class ReferenceStream:
         return self._rows[i]
 
     def frame(self, k: int, root_offset: np.ndarray):
-        """The controllers' ReferenceFrame at global frame k (derivatives by central differences)."""
+        """The controllers' ReferenceFrame at global frame k (central-difference derivatives)."""
         from control.baseline import ReferenceFrame
         from control.rollout import FUTURE_OFFSETS
 
@@ -641,7 +641,7 @@ class Session:
 
     # ------------------------------------------------------------------ lifecycle
     def close(self, graceful: bool = True) -> None:
-        """Idle a moment at rest (when `graceful`) and finalize the recording; safe to call twice."""
+        """Idle a moment at rest (if `graceful`) and finalize the recording; safe to call twice."""
         if self._closed:
             return
         self._closed = True

@@ -49,7 +49,8 @@ def test_reply_ok_is_the_benchmark_rule():
 
     assert reply_ok("Hello! I am G1. Nice to meet you.")
     for bad in ("One. Two. Three. Four.", "**Hi** there", "Dear Sam, I am fine.",
-                "Bonjour mon ami, comment allez vous aujourd hui?", "See https://x.org now.", FALLBACK_REPLY, "",
+                "Bonjour mon ami, comment allez vous aujourd hui?", "See https://x.org now.",
+                FALLBACK_REPLY, "",
                 " ".join(["word"] * 41) + "."):
         assert not reply_ok(bad), bad
 
