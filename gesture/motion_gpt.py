@@ -45,6 +45,7 @@ Other piece lengths are padded to whole token steps (ceil(T/4) steps per piece).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 from dataclasses import asdict, dataclass
@@ -263,15 +264,21 @@ class MotionGPT(nn.Module):
 #
 # At batch one a token step is ~60 tiny matrix-vector products, where torch's per-call overhead
 # costs more than the arithmetic (measured: 11 ms a step, 7x real time on a loaded core). The
-# step therefore runs in numpy on a copy of the weights; the cache rebuild when the window
-# slides (one batched pass every `window - keep` steps) stays in torch. tests/test_motion_gpt.py
-# checks that both give the same logits.
+# step therefore runs in numpy on a copy of the weights, and so does the cache rebuild when the
+# window slides (one batched pass every `window - keep` steps). tests/test_motion_gpt.py checks
+# that both give the torch model's logits.
 
 
 def _norm(x: np.ndarray) -> np.ndarray:
     """LayerNorm of a vector without its gain and bias (those are folded into the next matrix)."""
     xc = x - x.mean()
     return xc * (1.0 / math.sqrt(float(xc @ xc) / len(xc) + 1e-5))  # python float: stays float32
+
+
+def _norm_rows(x: np.ndarray) -> np.ndarray:
+    """_norm of each row of a matrix."""
+    xc = x - x.mean(1, keepdims=True)
+    return xc / np.sqrt((xc * xc).mean(1, keepdims=True) + np.float32(1e-5))
 
 
 def _gelu2(x: np.ndarray) -> np.ndarray:
@@ -377,13 +384,31 @@ class FastRunner:
         c = self.cfg
         if len(state.inputs) >= c.window:
             state.inputs = state.inputs[-c.keep :]
-            with torch.inference_mode():
-                _, kv = self.model._trunk(torch.from_numpy(np.stack(state.inputs))[None])
             state.keys[:] = 0.0
             state.values[:] = 0.0
-            for li, (k, v) in enumerate(kv):
-                state.keys[li, :, :, : c.keep] = k[0].numpy().transpose(0, 2, 1)
-                state.values[li, :, : c.keep] = v[0].numpy()
+            self._rebuild(state, np.stack(state.inputs))
+
+    def _rebuild(self, state: GenState, inputs: np.ndarray) -> None:
+        """Keys and values of `inputs` (n, D) at positions 0..n-1: one batched causal pass."""
+        c = self.cfg
+        n, d = inputs.shape
+        heads, dh = c.heads, self.dh
+        y = inputs + self.pos[:n]
+        mask = np.triu(np.full((n, n), -np.inf, np.float32), 1)
+        for li, (wqkv, bqkv, wp, bp, w1, b1, w2, b2) in enumerate(self.blocks):
+            qkv = _norm_rows(y) @ wqkv + bqkv
+            k = qkv[:, d : 2 * d].reshape(n, heads, dh).transpose(1, 2, 0)  # (H, dh, n)
+            v = qkv[:, 2 * d :].reshape(n, heads, dh).transpose(1, 0, 2)  # (H, n, dh)
+            state.keys[li, :, :, :n] = k
+            state.values[li, :, :n] = v
+            if li == c.layers - 1:
+                break  # the last block's output is not needed, only its keys and values
+            s = qkv[:, :d].reshape(n, heads, dh).transpose(1, 0, 2) @ k + mask  # pre-scaled q
+            s -= s.max(-1, keepdims=True)
+            np.exp(s, out=s)
+            s /= s.sum(-1, keepdims=True)
+            y = y + (s @ v).transpose(1, 0, 2).reshape(n, d) @ wp + bp
+            y = y + _gelu2(_norm_rows(y) @ w1 + b1) @ w2 + b2
 
     def hidden(self, state: GenState, x: np.ndarray) -> np.ndarray:
         """Append step input x (D,) to the cache (sliding it when full); returns h (D,)."""
@@ -546,11 +571,24 @@ class BeatStream:
     def generate(self, audio_features: np.ndarray) -> dict[str, np.ndarray]:
         """Codes {"body","arms"}: (levels, ceil(T/4)) for the next (T, 440) piece of audio."""
         steps = self.generator.audio_steps(audio_features)
-        flat = self.generator.runner.generate(self._state, steps, self.temperature, self.top_k)
+        with one_blas_thread():
+            flat = self.generator.runner.generate(self._state, steps, self.temperature,
+                                                  self.top_k)  # fmt: skip
         piece = split_parts(flat, self.generator.model.cfg)
         for p in PARTS:
             self.codes[p] = np.concatenate([self.codes[p], piece[p]], axis=1)
         return piece
+
+
+def one_blas_thread():
+    """Limit BLAS to one thread while generating: its threads only spin against each other on
+    matrix-vector products this small (measured on the busy 2-core machine: a step took twice
+    the wall time and a cache rebuild 14x the CPU time with two OpenBLAS threads)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - scikit-learn (via librosa) brings it
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def split_parts(flat: np.ndarray, cfg: GPTConfig) -> dict[str, np.ndarray]:
