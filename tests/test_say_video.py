@@ -30,3 +30,18 @@ def test_say_with_a_bad_out_is_one_line_exit_2(tmp_path):
                          timeout=120)  # fmt: skip
     assert bad.returncode == 2 and bad.stderr.strip().startswith("error: -o")
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_render_runs_a_dialogue_file_through_the_agent(tmp_path):
+    from PIL import Image
+
+    from agent.render import RenderOptions, render_file
+
+    show = tmp_path / "show.yaml"
+    show.write_text("- robot: Hello there.\n")
+    out = tmp_path / "show.png"
+    result = render_file(show, out, RenderOptions(frames=2, columns=2, width=160, height=120))
+    assert result.kind == "sheet" and (tmp_path / "show.rrd").is_file()
+    assert Image.open(out).size == (result.width, result.height)
+    words = [w for _, _, w in read_recording(tmp_path / "show.rrd", "speech").texts("/speech")]
+    assert words == ["Hello", "there"]
