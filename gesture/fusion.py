@@ -40,6 +40,9 @@ class FusionConfig:
     snap_s: float = 0.08  # an audio onset this close to the syllable takes the stroke
     max_shift_s: float = 0.25  # the stroke never moves further than this from the syllable
     min_prep_s: float = 0.40  # shortest preparation a stroke may be compressed to
+    # ... and never below this share of the clip's own: a brisk preparation topples the robot
+    # (measured: compressed raises fell where the authored ones stand).
+    min_prep_ratio: float = 0.7
     fail_rmse: float = 0.08  # rad: latent blend error over the stroke that falls back to motion space
     context_frames: int = 16  # latent padding each side of a clip (the encoder's receptive field)
 
@@ -133,7 +136,8 @@ def place(entry: GestureEntry, syllable: float, onsets: np.ndarray, earliest: fl
     """Place a clip for a syllable, its preparation starting no earlier than `earliest`.
 
     A streamed piece cannot change frames already sent, so an early stroke gets a compressed
-    preparation (down to `min_prep_s`), then a later stroke (within `max_shift_s`), else None.
+    preparation (down to `min_prep_s` and `min_prep_ratio` of the clip's), then a later stroke
+    (within `max_shift_s`), else None.
     """
     stroke = plan_stroke(syllable, onsets, cfg)
     ph = entry.phases
@@ -141,8 +145,9 @@ def place(entry: GestureEntry, syllable: float, onsets: np.ndarray, earliest: fl
     start = stroke - prep
     if start < earliest:
         start = earliest
-        if stroke - start < min(cfg.min_prep_s, prep):
-            stroke = start + min(cfg.min_prep_s, prep)
+        shortest = min(prep, max(cfg.min_prep_s, cfg.min_prep_ratio * prep))
+        if stroke - start < shortest:
+            stroke = start + shortest
             if stroke - syllable > cfg.max_shift_s:
                 return None
     return Placement(entry, stroke, start, anchor_word, syllable, score)

@@ -310,13 +310,26 @@ class TurnSynthesizer:
         return rows
 
     def finish(self) -> Synthesis:
-        """A minimum-jerk return to the rest pose after the last piece."""
+        """The gestures still under way play out their retraction over the rest pose, then a
+        minimum-jerk return to rest (cutting a raised arm short drops it fast enough to topple
+        the robot)."""
         self._finished = True
+        pieces = []
+        lo = self._frames
+        hi = max([lo] + [int(math.ceil(p.end * FPS)) for p in self.placements])
+        if hi > lo:
+            need = int(math.ceil(hi / DOWNSAMPLE)) + 2 - self._tokens()
+            if need > 0:  # silence after the speech: the rest pose under the retraction
+                for part in ("body", "arms"):
+                    rest = _repeat_codes(self.synth._rest_codes[part], need)
+                    self._codes[part] = np.concatenate([self._codes[part], rest], axis=1)
+            pieces.append(self._decode(lo, hi))
         n = max(1, int(round(self.cfg.finish_s * FPS)))
         s = _min_jerk(np.arange(1, n + 1) / n)[:, None]
-        rows = self._last[None] + s * (home_pose() - self._last)[None]
+        pieces.append(self._last[None] + s * (home_pose() - self._last)[None])
+        rows = np.concatenate(pieces)
         self._last = home_pose().copy()
-        self._frames += n
+        self._frames = hi + n
         return Synthesis(stance_motion(rows), [])
 
 

@@ -67,11 +67,18 @@ def test_weight_rises_holds_and_falls(library):
 def test_early_stroke_compresses_the_preparation_or_gives_up(library):
     entry = library.entries[0]
     cfg = FusionConfig()
-    p = place(entry, 1.0, np.array([]), earliest=0.8, cfg=cfg)
-    assert p.start == pytest.approx(0.8)
-    assert p.stroke - p.start >= cfg.min_prep_s - 1e-9
-    assert abs(p.stroke - 1.0) <= cfg.max_shift_s + 1e-9
-    assert place(entry, 1.0, np.array([]), earliest=1.0, cfg=cfg) is None
+    prep = entry.phases.stroke_peak - entry.phases.prep_start
+    planned = 2.0 - cfg.lead_s
+    # A little compression: the stroke stays, the preparation starts later and runs faster.
+    p = place(entry, 2.0, np.array([]), earliest=planned - prep + 0.2, cfg=cfg)
+    assert p.start == pytest.approx(planned - prep + 0.2)
+    assert p.stroke == pytest.approx(planned)
+    # More than min_prep_ratio allows: the stroke moves later instead (within max_shift_s).
+    p = place(entry, 2.0, np.array([]), earliest=planned - cfg.min_prep_ratio * prep + 0.1,
+              cfg=cfg)  # fmt: skip
+    assert p.stroke == pytest.approx(planned + 0.1)
+    assert p.stroke - p.start == pytest.approx(cfg.min_prep_ratio * prep)
+    assert place(entry, 2.0, np.array([]), earliest=2.0, cfg=cfg) is None
 
 
 @pytest.mark.parametrize("stroke_time", [1.5, 2.33])
@@ -124,7 +131,9 @@ def test_synthesize_one_shot_matches_audio_length(synth, speech):
     utt = assemble(speech, speech[0].sample_rate)
     motion, events = synthesize(utt.text, utt.audio, utt.words, utt.sample_rate, synthesizer=synth)
     tail = SynthesisConfig().finish_s
-    assert motion.num_frames == pytest.approx((utt.duration + tail) * FPS, abs=2)
+    # Speech, the retraction of a gesture still under way, then the return to rest.
+    last = max([utt.duration] + [e.end for e in events])
+    assert motion.num_frames == pytest.approx((last + tail) * FPS, abs=2)
     assert all(0 <= e.start <= e.stroke <= e.end for e in events)
 
 
