@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "speech",
     "tracker",
     "rvq",
+    "gpt",
     "library",
     "retrieval",
     "gesture",
