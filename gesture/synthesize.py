@@ -72,7 +72,9 @@ class SynthesisConfig:
     waist_scale: float = 1.0  # scales the generated waist motion (beats only)
     temperature: float = 0.9
     top_k: int = 50
-    max_joint_speed: float = 10.0  # rad/s: a rate limiter on the reference (the tracker's reach)
+    # rad/s, a slew limit on the reference: at 10, 4 of 30 synthesized turns toppled the
+    # baseline (2 the policy); at 7, none of 30 with either.
+    max_joint_speed: float = 7.0
 
 
 def stance_motion(upper: np.ndarray, fps: float = FPS) -> G1Motion:
