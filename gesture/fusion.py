@@ -39,6 +39,7 @@ class FusionConfig:
     lead_s: float = 0.03  # the stroke peak leads the stressed syllable by this much
     snap_s: float = 0.08  # an audio onset this close to the syllable takes the stroke
     max_shift_s: float = 0.25  # the stroke never moves further than this from the syllable
+    max_late_s: float = 0.15  # a stroke delayed for its preparation: beyond this, no gesture
     min_prep_s: float = 0.40  # shortest preparation a stroke may be compressed to
     # ... and never below this share of the clip's own: a brisk preparation topples the robot
     # (measured: compressed raises fell where the authored ones stand).
@@ -137,7 +138,7 @@ def place(entry: GestureEntry, syllable: float, onsets: np.ndarray, earliest: fl
 
     A streamed piece cannot change frames already sent, so an early stroke gets a compressed
     preparation (down to `min_prep_s` and `min_prep_ratio` of the clip's), then a later stroke
-    (within `max_shift_s`), else None.
+    (within `max_late_s`), else None.
     """
     stroke = plan_stroke(syllable, onsets, cfg)
     ph = entry.phases
@@ -148,7 +149,7 @@ def place(entry: GestureEntry, syllable: float, onsets: np.ndarray, earliest: fl
         shortest = min(prep, max(cfg.min_prep_s, cfg.min_prep_ratio * prep))
         if stroke - start < shortest:
             stroke = start + shortest
-            if stroke - syllable > cfg.max_shift_s:
+            if stroke - syllable > cfg.max_late_s:
                 return None
     return Placement(entry, stroke, start, anchor_word, syllable, score)
 
@@ -241,21 +242,25 @@ class LatentFuser:
         return piece
 
 
-def stroke_lag(arms: np.ndarray, first_frame: int, p: Placement, search_s: float = 0.5) -> float:
+def stroke_lag(arms: np.ndarray, first_frame: int, p: Placement, search_s: float = 0.5,
+               margin_s: float = 0.3) -> float:
     """Seconds by which the clip shows up late (+) or early (-) in fused arms.
 
-    `arms` (n, 14) are turn frames from `first_frame`; the clip's arms over its preparation,
-    stroke and retraction are slid over them and the best-matching shift is returned (what
+    `arms` (n, 14) are turn frames from `first_frame`; the clip's arms around its stroke are
+    slid over them and the best-matching shift is returned (what
     `bench sync` uses to find where the stroke actually is, not where it was planned).
     """
     t = (first_frame + np.arange(len(arms))) / FPS
-    span = (t >= p.start) & (t <= p.end)
+    ph = p.entry.phases
+    # The stroke and 0.3 s either side: where the gesture is the clip's own (weight near 1);
+    # the preparation and retraction are mixed with the beats and would pull the match.
+    span = (t >= p.turn_time(ph.stroke_start) - margin_s) & (
+        t <= p.turn_time(ph.stroke_end) + margin_s)  # fmt: skip
     if span.sum() < 4:
         return 0.0
-    best, best_err = 0.0, math.inf
-    for lag in np.arange(-search_s, search_s + 1e-9, 1.0 / FPS):
-        clip = p.clip_joints(t[span] - lag)[:, list(ARM_JOINTS)]
-        err = float(np.mean((arms[span] - clip) ** 2))
-        if err < best_err - 1e-12:
-            best, best_err = float(lag), err
-    return best
+    lags = np.arange(-search_s, search_s + 1e-9, 1.0 / FPS)
+    errs = np.array([float(np.mean((arms[span] - p.clip_joints(t[span] - lag)[:, list(ARM_JOINTS)])
+                                   ** 2)) for lag in lags])  # fmt: skip
+    # A held stroke matches equally well over a range of shifts: take the smallest of those.
+    near = np.flatnonzero(errs <= errs.min() * (1 + 1e-3) + 1e-12)
+    return float(lags[near[np.argmin(np.abs(lags[near]))]])

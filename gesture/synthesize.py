@@ -349,8 +349,15 @@ class _Shifted:
 
 
 def _rate_limited(rows: np.ndarray, previous: np.ndarray, max_step: float) -> np.ndarray:
-    """Rows whose frame-to-frame change never exceeds max_step (a slew-rate limiter)."""
+    """Rows whose frame-to-frame change never exceeds max_step, starting from `previous`.
+
+    A causal slew limiter makes fast strokes late; limiting the piece backwards first (the
+    whole piece is known) lets a fast movement start earlier, and the forward pass then keeps
+    the bound and the continuity with the frame sent before.
+    """
     out = rows.copy()
+    for i in range(len(out) - 2, -1, -1):
+        out[i] = out[i + 1] + np.clip(out[i] - out[i + 1], -max_step, max_step)
     last = previous
     for i in range(len(out)):
         last = last + np.clip(out[i] - last, -max_step, max_step)

@@ -73,7 +73,7 @@ def test_early_stroke_compresses_the_preparation_or_gives_up(library):
     p = place(entry, 2.0, np.array([]), earliest=planned - prep + 0.2, cfg=cfg)
     assert p.start == pytest.approx(planned - prep + 0.2)
     assert p.stroke == pytest.approx(planned)
-    # More than min_prep_ratio allows: the stroke moves later instead (within max_shift_s).
+    # More than min_prep_ratio allows: the stroke moves later instead (within max_late_s).
     p = place(entry, 2.0, np.array([]), earliest=planned - cfg.min_prep_ratio * prep + 0.1,
               cfg=cfg)  # fmt: skip
     assert p.stroke == pytest.approx(planned + 0.1)
