@@ -101,14 +101,17 @@ def test_reply_streamer_drops_a_sentence_cut_by_the_token_limit():
 
 def test_two_turn_dialogue_makes_a_consistent_recording(tmp_path, synthesizer):
     path = tmp_path / "two.yaml"
-    path.write_text("- robot: Hello there! Let me wave at you.\n  pause: 0.4\n"
+    # The gesture's word comes late enough in its phrase for the preparation (a gesture on a
+    # turn's very first word cannot be prepared in time and is left out; gesture.fusion.place).
+    path.write_text("- robot: Good morning! I think this idea is really big.\n  pause: 0.4\n"
                     "- robot: This is a big idea.\n")
     out = tmp_path / "two.rrd"
     sentences = []
     with Session(BASELINE, out, synthesizer=synthesizer) as s:
         results = s.run_dialogue(load_dialogue(path), TurnCallbacks(on_sentence=sentences.append))
-    assert [r.reply for r in results] == ["Hello there! Let me wave at you.", "This is a big idea."]
-    assert sentences == ["Hello there!", "Let me wave at you.", "This is a big idea."]
+    assert [r.reply for r in results] == ["Good morning! I think this idea is really big.",
+                                         "This is a big idea."]
+    assert sentences == ["Good morning!", "I think this idea is really big.", "This is a big idea."]
     first, second = results
     # One timeline: the second turn starts after the first one's speech, return to rest and pause.
     assert second.start >= first.start + first.speech_s + 0.4
@@ -116,9 +119,9 @@ def test_two_turn_dialogue_makes_a_consistent_recording(tmp_path, synthesizer):
     audio = read_recording(out, "audio").audio("/audio")
     assert [round(t, 3) for t, _ in audio] == [round(first.start, 3), round(second.start, 3)]
     words = read_recording(out, "speech").texts("/speech/words")
-    assert [w for _, _, w in words] == ["Hello", "there", "Let", "me", "wave", "at", "you",
-                                        "This", "is", "a", "big", "idea"]
-    for r, (lo, hi) in zip(results, ((0, 7), (7, 12))):
+    assert [w for _, _, w in words] == ["Good", "morning", "I", "think", "this", "idea", "is",
+                                        "really", "big", "This", "is", "a", "big", "idea"]
+    for r, (lo, hi) in zip(results, ((0, 9), (9, 14))):
         times = [t for t, _, _ in words[lo:hi]]
         assert r.start <= min(times) and max(times) <= r.start + r.speech_s
     events = read_recording(out, "events")
