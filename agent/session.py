@@ -73,7 +73,9 @@ class SessionConfig:
     mute: bool = False  # real-time mode without playing audio
     seed: int = 0
     ghost: bool = True  # record the reference pose as a translucent robot
-    llm_threads: int = 1  # the other stages run beside it (README: "Which LLM")
+    # Both cores (idle machine: turn rtf 1.88 vs 1.66, first audio 0.49 vs 0.59 s with one);
+    # under load one thread is better, since a spinning llama.cpp thread fights the others.
+    llm_threads: int = 2
     robot: RobotConfig = RobotConfig()
 
 
