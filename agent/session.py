@@ -546,9 +546,12 @@ class Session:
             waiting = idle_while_waiting if self.player is not None else None
             for chunk, piece in _items(q_motion, stop, waiting):
                 if t_turn is None:
-                    t_turn = self.ref.end / FPS  # speech starts at the first frame of the turn
+                    # Speech starts at the turn's first frame, or after the motion's lead-in
+                    # (the preparation of a gesture on the first words).
+                    lead = int(round(getattr(piece, "lead_in", 0.0) * FPS))
+                    t_turn = (self.ref.end + lead) / FPS
                     result.start = t_turn
-                    k0 = self.ref.end
+                    k0 = self.ref.end + lead
                     label = "user" if role == "user" else "robot"
                     self.log_event(t_turn, f"turn {index + 1} ({label}): {text}", kind="turn")
                 if chunk is not None:

@@ -59,6 +59,9 @@ class GestureEvent:
 class Synthesis:
     motion: G1Motion | None  # 50 fps reference of exactly this piece (None: under one frame)
     events: list[GestureEvent] = field(default_factory=list)
+    # The first piece of a turn may start moving before the speech does (a gesture on the first
+    # words needs its preparation): the motion begins `lead_in` seconds before the audio.
+    lead_in: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,7 @@ class SynthesisConfig:
     seam_s: float = 0.2  # a decoding difference at a piece seam fades out over this
     start_s: float = 0.4  # from the rest pose into the beat motion at a turn's start
     finish_s: float = 0.6  # back to rest after the last piece
+    lead_in_s: float = 0.8  # at most this much motion before a turn's speech starts
     waist_scale: float = 1.0  # scales the generated waist motion (beats only)
     temperature: float = 0.9
     top_k: int = 50
@@ -138,16 +142,23 @@ class GestureSynthesizer:
     def beats(self) -> bool:
         return self.beat_generator is not None
 
-    def turn(self) -> TurnSynthesizer:
+    def turn(self, lead_in_s: float | None = None) -> TurnSynthesizer:
+        """A new turn; `lead_in_s` (default: the config's) bounds motion before the speech."""
         self._turns += 1
-        return TurnSynthesizer(self, seed=self.seed + self._turns - 1)
+        lead = self.config.lead_in_s if lead_in_s is None else lead_in_s
+        return TurnSynthesizer(self, seed=self.seed + self._turns - 1, lead_in_s=lead)
 
 
 class TurnSynthesizer:
     """One turn, piece by piece: `add(chunk)` for each spoken piece, then `finish()`."""
 
-    def __init__(self, synth: GestureSynthesizer, seed: int = 0):
+    def __init__(self, synth: GestureSynthesizer, seed: int = 0, lead_in_s: float = 0.0):
         self.synth = synth
+        # Internal time runs `origin` seconds ahead of turn time: room for a preparation that
+        # starts before the first word. Placements are in internal time, events in turn time.
+        self._lead = max(0, int(round(lead_in_s * FPS)))
+        self.origin = self._lead / FPS
+        self.first_frame: int | None = None  # internal frame of the first frame sent
         self.cfg = synth.config
         self.sample_rate: int | None = None
         self._audio = np.zeros(0, np.float32)
@@ -159,7 +170,8 @@ class TurnSynthesizer:
                         if synth.beat_generator is not None else None)  # fmt: skip
         self.placements: list[Placement] = []
         self.events: list[GestureEvent] = []
-        self._frames = 0  # frames sent so far
+        self._frames = 0  # internal frames done so far
+        self._sent = False  # any motion sent yet
         self._last = home_pose().copy()  # the last joint row sent
         self._finished = False
 
@@ -169,7 +181,7 @@ class TurnSynthesizer:
             self.sample_rate = int(sample_rate)
         elif int(sample_rate) != self.sample_rate:
             raise SynthesisError(f"a piece at {sample_rate} Hz in a turn at {self.sample_rate} Hz")
-        expected = int(round(offset * self.sample_rate))
+        expected = int(round((offset + self.origin) * self.sample_rate))
         have = len(self._audio)
         if expected > have:  # a pause between pieces: silence
             self._audio = np.concatenate([self._audio, np.zeros(expected - have, np.float32)])
@@ -250,7 +262,10 @@ class TurnSynthesizer:
         """Like `add`: `words` in turn time, `offset` the piece's start in turn time."""
         if self._finished:
             raise SynthesisError("this turn is finished; start a new one with turn()")
+        if np.asarray(audio).size == 0:
+            return Synthesis(None, [])
         self._append_audio(audio, sample_rate, offset)
+        words = [_Shifted(w, self.origin) for w in words]
         lo = self._frames
         hi = max(lo, int(round(len(self._audio) / self.sample_rate * FPS)))
         if hi == lo:
@@ -265,16 +280,23 @@ class TurnSynthesizer:
         new = self._retrieve(text, words, feats, feats_start)
         first = len(self.placements)
         self.placements += new
+        lead_in = 0.0
+        if self.first_frame is None:  # start moving early only as far as a preparation needs
+            early = [int(math.floor(p.start * FPS)) for p in new]
+            lo = max(0, min([self._lead] + early))
+            self.first_frame = lo
+            lead_in = (self._lead - lo) / FPS
         upper = self._decode(lo, hi)
         events = []
+        o = self.origin
         for k, p in enumerate(new, start=first):
-            ev = GestureEvent(p.label, "semantic", p.anchor_word, round(p.start, 3),
-                              round(p.stroke, 3), round(p.end, 3), round(p.score, 4),
+            ev = GestureEvent(p.label, "semantic", p.anchor_word, round(p.start - o, 3),
+                              round(p.stroke - o, 3), round(p.end - o, 3), round(p.score, 4),
                               self._modes.get(k, "latent"))  # fmt: skip
             events.append(ev)
         self.events += events
         self._frames = hi
-        return Synthesis(stance_motion(upper), events)
+        return Synthesis(stance_motion(upper), events, lead_in)
 
     def _decode(self, lo: int, hi: int) -> np.ndarray:
         synth, cfg = self.synth, self.cfg
@@ -292,7 +314,7 @@ class TurnSynthesizer:
         rows[:, list(WAIST_JOINTS)] = piece.waist
         # Continuity with what was already sent (or with the rest pose at the turn start).
         n = hi - lo
-        if lo == 0:
+        if not self._sent:
             k = np.arange(n) / max(cfg.start_s * FPS, 1)
             fade = 1.0 - _min_jerk(k)
             rows = rows + fade[:, None] * (self._last[None] - rows[:1])
@@ -309,6 +331,7 @@ class TurnSynthesizer:
         rows = _rate_limited(np.clip(rows, lim[:, 0], lim[:, 1]), self._last,
                              cfg.max_joint_speed / FPS)  # fmt: skip
         self._last = rows[-1].copy()
+        self._sent = True
         return rows
 
     def finish(self) -> Synthesis:
@@ -387,7 +410,7 @@ def synthesize(text: str, audio: np.ndarray, word_times: Sequence, sample_rate: 
                ) -> tuple[G1Motion, list[GestureEvent]]:  # fmt: skip
     """One whole turn at once: the reference motion (audio + the return to rest) and events."""
     synth = synthesizer or GestureSynthesizer()
-    turn = synth.turn()
+    turn = synth.turn(lead_in_s=0.0)  # the motion starts with the audio
     a = turn.add_audio(text, audio, sample_rate, word_times, 0.0)
     b = turn.finish()
     return concat_motions([a.motion, b.motion]), turn.events

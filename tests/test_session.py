@@ -140,7 +140,10 @@ def test_two_turn_dialogue_makes_a_consistent_recording(tmp_path, synthesizer):
     # The arm moves during the turns (reference and the tracked robot) and rests before them.
     during = (t_ref > first.start) & (t_ref < first.start + first.speech_s)
     assert np.ptp(q_ref[during]) > 0.1 and np.ptp(q_sim[during]) > 0.05
-    assert np.ptp(q_ref[t_ref < first.start - 0.1]) < 1e-9
+    # Before the turn's motion (which may start up to lead_in_s before the speech) it rests.
+    from gesture.synthesize import SynthesisConfig
+
+    assert np.ptp(q_ref[t_ref < first.start - SynthesisConfig().lead_in_s - 0.02]) < 1e-9
     _, err = read_recording(out, "tracking").scalars("tracking/error")
     assert np.all(np.isfinite(err))
 

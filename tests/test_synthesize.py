@@ -103,7 +103,11 @@ def test_streamed_turn_is_continuous_within_limits_and_speed(synth, speech):
     turn = synth.turn()
     pieces = [turn.add(chunk) for chunk in speech]
     for chunk, piece in zip(speech, pieces):
-        assert piece.motion.num_frames == pytest.approx(chunk.duration * FPS, abs=1.5)
+        assert piece.motion.num_frames == pytest.approx((chunk.duration + piece.lead_in) * FPS,
+                                                        abs=1.5)  # fmt: skip
+    # "Hello" opens the turn: the wave's preparation starts before the speech does.
+    assert 0 < pieces[0].lead_in <= SynthesisConfig().lead_in_s
+    assert all(p.lead_in == 0 for p in pieces[1:])
     end = turn.finish()
     m = concat_motions([p.motion for p in pieces] + [end.motion])
     from control.robot import joint_limits
@@ -118,7 +122,7 @@ def test_streamed_turn_is_continuous_within_limits_and_speed(synth, speech):
     assert np.ptp(m.root_pos, axis=0).max() == 0.0
     np.testing.assert_allclose(m.joint_pos[:, :12], np.repeat(home_pose()[None, :12], m.num_frames, 0))
     labels = [e.label for e in turn.events]
-    assert labels, "the text asks for gestures"
+    assert "HAND WAVE" in labels
     assert len(labels) == len(set(labels)) and set(labels) <= set(synth.library.labels)
     for e in turn.events:
         word = next(w for c in speech for w in c.words if w.text.strip(",.!?") == e.anchor_word)

@@ -50,8 +50,10 @@ def _synthesizer(library: Path | None, beats: bool, seed: int, floor: float = 0.
     return GestureSynthesizer(lib, seed=seed, beats=beats, config=cfg)
 
 
-def record_kinematic(out: Path, motion, utterance, events, title: str) -> Path:
-    """A recording of a reference motion played kinematically, with its speech and events."""
+def record_kinematic(out: Path, motion, utterance, events, title: str, speech_start: float = 0.0
+                     ) -> Path:  # fmt: skip
+    """A recording of a reference motion played kinematically, with its speech and events
+    (the speech starting `speech_start` seconds into the motion)."""
     import mujoco
 
     from agent.recorder import Recorder
@@ -62,12 +64,13 @@ def record_kinematic(out: Path, motion, utterance, events, title: str) -> Path:
     qpos = motion.qpos()
     with Recorder(out, model, ghost=False) as rec:
         rec.log_event(0.0, title, kind="gesture_turn")
-        rec.log_audio(0.0, utterance.audio, utterance.sample_rate)
+        t0 = speech_start
+        rec.log_audio(t0, utterance.audio, utterance.sample_rate)
         for w in utterance.words:
-            rec.log_word(w.start, w.text)
+            rec.log_word(t0 + w.start, w.text)
         for e in events:
-            rec.log_event(e.stroke, f"{e.label} on '{e.anchor_word}' ({e.start:.2f}-{e.end:.2f} s)",
-                          kind="gesture")  # fmt: skip
+            rec.log_event(t0 + e.stroke, f"{e.label} on '{e.anchor_word}' ({e.start:.2f}-"
+                          f"{e.end:.2f} s)", kind="gesture")  # fmt: skip
         for i, t in enumerate(motion.times):
             data.qpos[:] = qpos[i]
             mujoco.mj_kinematics(model, data)
@@ -99,14 +102,17 @@ def register(app: typer.Typer, bench: typer.Typer) -> None:
         synth = _synthesizer(library, beats, seed)
         tts = get_tts(voice)
         turn = synth.turn()
-        chunks, pieces = [], []
+        chunks, pieces, lead_in = [], [], 0.0
         for chunk in tts.stream(text):
             chunks.append(chunk)
-            pieces.append(turn.add(chunk).motion)
+            piece = turn.add(chunk)
+            lead_in = lead_in or piece.lead_in
+            pieces.append(piece.motion)
         pieces.append(turn.finish().motion)
         motion = concat_motions(pieces)
         utterance = assemble(chunks, tts.sample_rate)
-        record_kinematic(out, motion, utterance, turn.events, f"gesture: {utterance.text}")
+        record_kinematic(out, motion, utterance, turn.events, f"gesture: {utterance.text}",
+                         speech_start=lead_in)  # fmt: skip
         if npz:
             motion.save(npz)
         table = Table(title=f"{len(turn.events)} gesture(s), {motion.duration:.1f} s of motion")
@@ -170,14 +176,15 @@ def run_sync_bench(turns: int, library: Path | None, beats: bool, floor: float, 
         speech_s += chunks[-1].end
         m = concat_motions(pieces)
         arms = m.joint_pos[:, list(ARM_JOINTS)]
+        first = turn.first_frame  # placements are in the turn's internal time
         speeds.append(float(np.abs(np.diff(m.joint_pos, axis=0)).max() * m.fps))
         for p, e in zip(turn.placements, turn.events):
-            found = p.stroke + stroke_lag(arms, 0, p)
+            found = p.stroke + stroke_lag(arms, first, p)
             signed.append(1000 * (found - p.anchor_time))
             offsets.append(abs(signed[-1]))
             modes.append(e.blend)
             ph = p.entry.phases
-            t = m.times
+            t = m.times + first / m.fps
             stroke = (t >= p.turn_time(ph.stroke_start)) & (t <= p.turn_time(ph.stroke_end))
             if stroke.any():
                 clip = p.clip_joints(t[stroke])[:, list(ARM_JOINTS)]
