@@ -548,7 +548,7 @@ class Session:
                 if t_turn is None:
                     # Speech starts at the turn's first frame, or after the motion's lead-in
                     # (the preparation of a gesture on the first words).
-                    lead = int(round(getattr(piece, "lead_in", 0.0) * FPS))
+                    lead = int(round(piece.lead_in * FPS))
                     t_turn = (self.ref.end + lead) / FPS
                     result.start = t_turn
                     k0 = self.ref.end + lead

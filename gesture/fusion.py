@@ -191,7 +191,7 @@ class LatentFuser:
         """Fused arms and waist for turn frames [lo, hi).
 
         base_arms_latent: (D, N) latent of the beat tokens, N >= ceil(hi / 4);
-        base_waist: (>= hi, 3) waist joints of the beat motion.
+        base_waist: (>= hi - lo, 3) waist joints of the beat motion from frame lo on.
         """
         cfg = self.config
         n_tok = base_arms_latent.shape[1]
@@ -212,7 +212,7 @@ class LatentFuser:
         t1 = min(n_tok, int(math.ceil(hi / DOWNSAMPLE)) + 2)
         arms_all = self.tokenizer.features_of_latent("arms", z[:, t0:t1])
         arms = arms_all[lo - t0 * DOWNSAMPLE : hi - t0 * DOWNSAMPLE].astype(np.float64)
-        waist = base_waist[lo:hi].astype(np.float64).copy()
+        waist = np.asarray(base_waist[: hi - lo], np.float64).copy()
         t = np.arange(lo, hi) / FPS
         piece = FusedPiece(arms, waist)
         base_arms = None

@@ -298,16 +298,25 @@ class TurnSynthesizer:
         self._frames = hi
         return Synthesis(stance_motion(upper), events, lead_in)
 
+    def _beat_waist(self, lo: int, hi: int) -> np.ndarray:
+        """Waist joints (hi - lo, 3) of the beat motion: only the tokens around [lo, hi) are
+        decoded (with context), not the whole turn again for every piece."""
+        tok, cfg = self.synth.tokenizer, self.cfg
+        codes = self._codes["body"]
+        t0 = max(0, lo // DOWNSAMPLE - 8)
+        t1 = min(codes.shape[1], int(math.ceil(hi / DOWNSAMPLE)) + 2)
+        body = tok.features_of_latent("body", tok.latent_of_codes("body", codes[:, t0:t1]))
+        rows = body[lo - t0 * DOWNSAMPLE : hi - t0 * DOWNSAMPLE, -len(WAIST_JOINTS) :]
+        home = home_pose()[list(WAIST_JOINTS)]
+        return home + cfg.waist_scale * (rows - home)
+
     def _decode(self, lo: int, hi: int) -> np.ndarray:
         synth, cfg = self.synth, self.cfg
         tok = synth.tokenizer
         z_arms = tok.latent_of_codes("arms", self._codes["arms"])
-        body = tok.features_of_latent("body", tok.latent_of_codes("body", self._codes["body"]))
-        n_waist = len(WAIST_JOINTS)
         home = home_pose()
-        waist = home[list(WAIST_JOINTS)] + cfg.waist_scale * (
-            body[:, -n_waist:] - home[list(WAIST_JOINTS)])  # fmt: skip
-        piece = synth.fuser.fuse(z_arms, waist, self.placements, lo, hi)
+        waist = self._beat_waist(max(0, lo - 1), hi)  # from lo - 1: the seam check below
+        piece = synth.fuser.fuse(z_arms, waist[lo - max(0, lo - 1) :], self.placements, lo, hi)
         self._modes = piece.modes
         rows = np.repeat(home[None], hi - lo, 0)
         rows[:, list(ARM_JOINTS)] = piece.arms
@@ -320,7 +329,7 @@ class TurnSynthesizer:
             rows = rows + fade[:, None] * (self._last[None] - rows[:1])
         else:
             # The decoder's view of frame lo-1 now, against what was actually sent.
-            prev = synth.fuser.fuse(z_arms, waist, self.placements, lo - 1, lo)
+            prev = synth.fuser.fuse(z_arms, waist[:1], self.placements, lo - 1, lo)
             prev_row = home.copy()
             prev_row[list(ARM_JOINTS)] = prev.arms[0]
             prev_row[list(WAIST_JOINTS)] = prev.waist[0]

@@ -15,6 +15,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
+from agent.commands import print_metrics
 from control.errors import UserError
 
 console = Console(stderr=True)
@@ -415,10 +416,7 @@ def bench_turn(
             for msg, r, c in zip(msgs, rows, rel):
                 f.write(json.dumps({"message": msg, "reply": r.reply, "raw": r.raw_reply,
                                     "ok": reply_ok(r.reply), "relevance": round(c, 3)}) + "\n")
-    if not json_out:
-        for k, v in metrics.items():
-            console.print(f"{k:>26}: {v}")
-    print(json.dumps(metrics))
+    print_metrics(console, metrics, json_out)
 
 
 def bench_soak(
@@ -464,10 +462,7 @@ def bench_soak(
         "session_s": round(session_s, 1),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
-    if not json_out:
-        for k, v in metrics.items():
-            console.print(f"{k:>14}: {v}")
-    print(json.dumps(metrics))
+    print_metrics(console, metrics, json_out)
 
 
 def register(app: typer.Typer, bench: typer.Typer) -> None:

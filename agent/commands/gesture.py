@@ -22,7 +22,6 @@ arms and the best-matching shift is added to the planned stroke (`gesture.fusion
 
 from __future__ import annotations
 
-import json
 import random
 import time
 from pathlib import Path
@@ -31,6 +30,8 @@ import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
+
+from agent.commands import print_metrics
 
 console = Console(stderr=True)
 
@@ -135,10 +136,7 @@ def register(app: typer.Typer, bench: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print the JSON metrics line."),
     ) -> None:
         """Stroke timing against the anchor words' prominent syllables over synthesized turns."""
-        result = run_sync_bench(turns, library, beats, floor, peak, seed)
-        console.print(result)
-        if as_json:
-            print(json.dumps(result))
+        print_metrics(console, run_sync_bench(turns, library, beats, floor, peak, seed), as_json)
 
 
 def sync_turn_texts(n: int, seed: int = 0) -> list[str]:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 import warnings
 from pathlib import Path
@@ -13,6 +12,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from agent.commands import print_metrics
 from control.errors import UserError
 
 console = Console(stderr=True)
@@ -173,11 +173,7 @@ def bench_gpt(
     for name, v in metrics["rmse_per_joint"].items():
         table.add_row(name, f"{v:.4f}", f"{PAPER_TABLE1.get(name, float('nan')):.4f}")
     console.print(table)  # stderr: the JSON stays the last stdout line
-    if not json_out:
-        for k, v in metrics.items():
-            if k != "rmse_per_joint":
-                console.print(f"{k:>22}: {v}")
-    print(json.dumps(metrics))
+    print_metrics(console, metrics, json_out, skip=("rmse_per_joint",))
 
 
 def register(app: typer.Typer, bench: typer.Typer) -> None:

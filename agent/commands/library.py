@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -11,6 +10,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from agent.commands import print_metrics
 from control.rollout import CONTROLLERS
 from gesture.library import (
     GestureLibrary,
@@ -190,9 +190,7 @@ def bench_library(
         for r in report.entries:
             if not r.ok:
                 console.print(f"[red]{r.name}[/]: {r.summary()}")
-        for k, v in metrics.items():
-            console.print(f"{k:>22}: {v}")
-    print(json.dumps(metrics))
+    print_metrics(console, metrics, json_out)
 
 
 def register(app: typer.Typer, bench: typer.Typer) -> None:

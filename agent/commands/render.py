@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import tempfile
 import time
 from pathlib import Path
@@ -10,6 +9,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
+from agent.commands import print_metrics
 from agent.render import CAMERAS, RenderOptions
 
 console = Console(stderr=True)
@@ -121,10 +121,7 @@ def bench_render(
         "frames": result.frames,
         "total_s": round(total, 2),
     }
-    if not json_out:
-        for k, v in metrics.items():
-            console.print(f"{k:>18}: {v}")
-    print(json.dumps(metrics))
+    print_metrics(console, metrics, json_out)
 
 
 def register(app: typer.Typer, bench: typer.Typer) -> None:

@@ -33,13 +33,13 @@ runs every case `{"text", "label"}` (label: a library label or NONE) through
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
+from agent.commands import print_metrics
 from control.errors import UserError
 
 console = Console(stderr=True)
@@ -161,10 +161,7 @@ def bench_retrieval(
             if o.predicted != o.case.label:
                 console.print(f"line {o.case.line}: {o.case.text!r}: {o.case.label} -> "
                               f"{o.predicted} (ranked {', '.join(o.ranked[:3])})")  # fmt: skip
-    if not json_out:
-        for k, v in metrics.items():
-            console.print(f"{k:>22}: {v}")
-    print(json.dumps(metrics))
+    print_metrics(console, metrics, json_out)
 
 
 def register(app: typer.Typer, bench: typer.Typer) -> None:

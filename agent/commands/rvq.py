@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import warnings
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+from agent.commands import print_metrics
 from control.errors import UserError
 from control.joints import G1_JOINTS
 
@@ -175,11 +175,7 @@ def bench_rvq(
         warnings.simplefilter("ignore")
         metrics = evaluate(model, clips)
     metrics["checkpoint_step"] = meta.get("step")
-    if not json_out:
-        for k, v in metrics.items():
-            if k != "rmse_per_joint":
-                console.print(f"{k:>22}: {v}")
-    print(json.dumps(metrics))
+    print_metrics(console, metrics, json_out, skip=("rmse_per_joint",))
 
 
 def register(app: typer.Typer, bench: typer.Typer) -> None:

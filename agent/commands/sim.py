@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
-import numpy as np
 import typer
 from rich.console import Console
 
+from agent.commands import print_metrics
 from control.joints import G1_JOINTS, GainSet
 from control.robot import RobotConfig
 from control.rollout import CONTROLLERS, ControllerError, make_controller, rollout
@@ -92,10 +91,7 @@ def bench_sim(
         "follow_joint_rmse_mean": round(float(follow.joint_rmse.mean()), 5) if follow else None,
         "follow_arm_rmse_mean": round(float(follow.joint_rmse[15:].mean()), 5) if follow else None,
     }
-    if not json_out:
-        for k, v in metrics.items():
-            console.print(f"{k:>24}: {v}")
-    print(json.dumps(metrics))
+    print_metrics(console, metrics, json_out)
 
 
 def register(app: typer.Typer, bench: typer.Typer) -> None:
