@@ -619,8 +619,9 @@ class Session:
             result.speech_s = utterance.duration
             if self.recorder is not None and t_turn is not None:
                 self.recorder.log_audio(t_turn, utterance.audio, utterance.sample_rate)
-        if self.recorder is not None:
-            self.recorder.flush()
+        # Frames are sent every FLUSH_FRAMES and on close, not at each turn's end: a flush
+        # costs ~45 ms however few frames it holds (two calls per body and joint), and short
+        # turns made it 6 % of a turn's wall time.
 
     def stop(self) -> None:
         """Ask a running turn to stop at the next frame (from another thread)."""

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+import json
 import re
 import time
 import unicodedata
@@ -702,15 +703,55 @@ def resolve_voice_path(voice: str | Path | None) -> Path:
     return path.resolve()
 
 
+def _session_options():
+    """onnxruntime options for the voice: its intra-op threads must not spin-wait.
+
+    By default they busy-wait between operators, which on a 2-core machine takes the CPU from
+    the LLM, the gesture synthesis and the physics running beside them: in `g1talk bench turn`
+    (30 turns, idle machine) turn rtf 1.80 with spinning, 2.09 without; piper alone is 2 %
+    slower (rtf 8.9 vs 9.2).
+    """
+    import onnxruntime
+
+    options = onnxruntime.SessionOptions()
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return options
+
+
 @functools.lru_cache(maxsize=4)
 def _load_voice(path: str, alignments: bool):
+    """A PiperVoice, as `PiperVoice.load` builds it, with our onnxruntime session options."""
+    import onnxruntime
     from piper import PiperVoice
+    from piper.config import PiperConfig
 
     try:
-        # Alignments must be asked for at load time too: piper patches the model in memory.
-        return PiperVoice.load(path, include_alignments=alignments)
-    except Exception as exc:  # a corrupt or foreign .onnx file
+        with open(f"{path}.json", encoding="utf-8") as f:
+            config = PiperConfig.from_dict(json.load(f))
+        model: str | bytes = path
+        if alignments:
+            # Word timings need the phoneme durations: piper adds that output in memory.
+            import onnx
+            from piper.patch_voice_with_alignment import add_alignment_output
+
+            graph = onnx.load(path)
+            try:
+                add_alignment_output(graph)
+                model = graph.SerializeToString()
+            except ValueError:  # already patched on disk
+                pass
+        session = onnxruntime.InferenceSession(model, sess_options=_session_options(),
+                                               providers=["CPUExecutionProvider"])  # fmt: skip
+        return PiperVoice(config=config, session=session,
+                          espeak_data_dir=_espeak_data_dir(), download_dir=Path.cwd())  # fmt: skip
+    except Exception as exc:  # a corrupt or foreign .onnx file, or a missing .json
         raise TTSError(f"cannot load piper voice {path}: {exc}") from exc
+
+
+def _espeak_data_dir() -> Path:
+    import piper
+
+    return Path(piper.__file__).parent / "espeak-ng-data"
 
 
 def load_voice(voice: str | Path | None = None, alignments: bool = True):

@@ -275,8 +275,13 @@ class TrackingEnvs:
 
     # ------------------------------------------------------------------ episodes
     def sample_clips(self, n: int) -> np.ndarray:
-        """Clips by failure-weighted sampling: hard clips come back more often."""
-        w = 0.3 / len(self.clip_fail) + 0.7 * self.clip_fail / self.clip_fail.sum()
+        """Clips by learning-progress sampling: clips the policy sometimes fails come back more
+        often. Weighting by the failure rate alone (session 2) fed most episodes to clips that
+        fail every time (dance windows at 20+ rad/s) and training stalled at half the
+        episodes falling; fail * (1 - fail) favours the clips that are being learned."""
+        f = self.clip_fail
+        progress = f * (1.0 - f) + 0.02 * f
+        w = 0.4 / len(f) + 0.6 * progress / max(progress.sum(), 1e-9)
         return self.rng.choice(len(w), size=n, p=w / w.sum())
 
     def reset(self, envs: np.ndarray) -> None:

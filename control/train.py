@@ -42,7 +42,11 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     n_random_clips: int = 200
-    sharpen_after_samples: int = 3_000_000  # switch to sharp tracking kernels from here
+    # Tracking kernels narrow geometrically from the loose ones (RewardConfig) to the sharp
+    # ones between these sample counts: balance first, precision after (FACTS.md). A switch in
+    # one step (session 2) halved the reward and the policy did not recover its balance.
+    sharpen_after_samples: int = 3_000_000
+    sharpen_until_samples: int = 12_000_000
     sharp_arm_sigma: float = 0.02
     sharp_waist_sigma: float = 0.003
     checkpoint_minutes: float = 5.0
@@ -125,9 +129,12 @@ class Trainer:
 
     # ------------------------------------------------------------------ training
     def _curriculum(self) -> None:
-        r = self.envs.reward_cfg
-        if self.samples >= self.cfg.sharpen_after_samples:
-            r.arm_sigma, r.waist_sigma = self.cfg.sharp_arm_sigma, self.cfg.sharp_waist_sigma
+        cfg, r = self.cfg, self.envs.reward_cfg
+        loose = RewardConfig()
+        span = max(1, cfg.sharpen_until_samples - cfg.sharpen_after_samples)
+        x = float(np.clip((self.samples - cfg.sharpen_after_samples) / span, 0.0, 1.0))
+        r.arm_sigma = loose.arm_sigma * (cfg.sharp_arm_sigma / loose.arm_sigma) ** x
+        r.waist_sigma = loose.waist_sigma * (cfg.sharp_waist_sigma / loose.waist_sigma) ** x
 
     def collect(self):
         cfg, envs, model = self.cfg, self.envs, self.model
