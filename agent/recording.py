@@ -6,6 +6,7 @@ video) and by anyone reviewing a session without the viewer.
 
 from __future__ import annotations
 
+import warnings
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -106,8 +107,17 @@ def read_recording(path: str | Path, entity_filter: str | None = None) -> Record
     if not path.is_file():
         raise RecordingError(f"recording not found: {path}")
     try:
-        store = RrdReader(str(path)).store()
-        chunks = list(store.stream())
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "no footer": handled below
+            reader = RrdReader(str(path))
+        try:
+            chunks = list(reader.store().stream())
+        except RuntimeError as exc:
+            if "footer" not in str(exc):
+                raise
+            # No footer: a copy taken while the session was still writing (chat's /save).
+            # Rerun reads such files; so do we, by scanning the whole file.
+            chunks = list(reader.stream().to_chunks())
     except Exception as exc:
         raise RecordingError(f"{path} is not a readable rerun recording ({exc})") from None
     entities: dict[str, EntityData] = defaultdict(EntityData)

@@ -22,13 +22,15 @@ def test_chat_through_stdin_answers_saves_and_quits(tmp_path):
     assert reply and "never read" not in out
     assert read_recording(record, "speech").texts("/speech/words")
     assert len(read_recording(record, "audio").audio("/audio")) == 1
-    # The /save copy is taken mid-session (no footer yet): rerun still reads all of it.
+    # The /save copy is taken mid-session (no footer yet): rerun and g1talk still read it all.
     from rerun.chunk import RrdReader
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         paths = {c.entity_path for c in RrdReader(str(saved)).stream()}
     assert "/speech/words" in paths and "/audio/speech" in paths
+    copy = read_recording(saved)
+    assert copy.texts("/speech/words") == read_recording(record).texts("/speech/words")
 
 
 def test_view_of_a_bad_file_is_one_line_exit_2(tmp_path):

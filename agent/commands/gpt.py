@@ -146,7 +146,8 @@ PAPER_TABLE1 = {
 
 def bench_gpt(
     json_out: bool = typer.Option(False, "--json"),
-    data: Path = typer.Option(Path("/tmp/corpus60"), help="Corpus directory (its test split)."),
+    data: Path | None = typer.Option(None, envvar="G1TALK_CORPUS",
+                                     help="Corpus directory (its test split)."),  # fmt: skip
     gpt: Path | None = typer.Option(None, help="Motion-GPT checkpoint (default: shipped)."),
     rvq: Path | None = typer.Option(None, help="Tokenizer checkpoint (default: shipped)."),
     split: str = typer.Option("test"),
@@ -160,6 +161,9 @@ def bench_gpt(
     from gesture.rvq import MotionTokenizer
 
     torch.set_num_threads(1)
+    if data is None:
+        raise UserError("no corpus: pass --data DIR (made by `g1talk data bootstrap`) "
+                        "or set G1TALK_CORPUS")  # fmt: skip
     if not data.is_dir():
         raise UserError(f"corpus directory not found: {data} (pass --data)")
     corpus = _corpus(data)
