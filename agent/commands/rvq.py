@@ -62,11 +62,13 @@ def train_rvq_cmd(
     steps: int = typer.Option(4000),
     batch: int = typer.Option(32),
     threads: int = typer.Option(2),
+    width: int = typer.Option(128, help="Channels of the convolutions (speed goes as 1/width^2)."),
 ) -> None:
     """Train the RVQ-VAE (resumable; checkpoint, log and loss plot next to OUT)."""
     import torch
 
     from control.clips import g1_moves_dir
+    from gesture.rvq import RVQConfig
     from gesture.train_rvq import RVQTrainConfig, motion_sources, train_rvq
 
     torch.set_num_threads(threads)
@@ -99,7 +101,8 @@ def train_rvq_cmd(
             bar.update(task, completed=rec["step"],
                        info=f"loss {rec['loss']:.4f} ppl0 {rec['arms_perplexity0']:.0f}")  # fmt: skip
 
-        train_rvq(clips, out, cfg, progress=progress, sources="; ".join(sources))
+        train_rvq(clips, out, cfg, RVQConfig(width=width), progress=progress,
+                  sources="; ".join(sources))  # fmt: skip
     console.print(f"done: {out}")
 
 
