@@ -96,6 +96,10 @@ class RewardConfig:
     w_anchor_rot: float = 0.5
     w_body_pos: float = 0.5
     w_action_rate: float = 0.01
+    # The residual's size, sum of tanh(a)^2: zero output is the baseline, so the policy
+    # should only move off it where that pays (session 3: at 8 M samples without this
+    # term its held-out joint RMSE was 0.073 rad against the baseline's 0.051).
+    w_action_size: float = 0.05
     w_joint_limit: float = 2.0
     fall_height_err: float = 0.25  # m: anchor height error that ends an episode
     fall_rot_err: float = 0.8  # rad: anchor orientation error that ends an episode
@@ -442,11 +446,13 @@ class TrackingEnvs:
             ref_body[:, _HANDS_ARMS_K] - ref_body[:, _TORSO_K, None])
         body_pos = np.exp(-np.mean(np.sum(rel**2, 2), 1) / cfg.body_pos_sigma)
         rate = np.sum((actions - s.last_action) ** 2, 1)
+        size = np.sum(np.tanh(actions) ** 2, 1)
         lo, hi = self.limits[:, 0], self.limits[:, 1]
         over = np.sum(np.maximum(0, q - hi) + np.maximum(0, lo - q), 1)
         reward = (cfg.w_arm * arm + cfg.w_waist * waist + cfg.w_leg * legs
                   + cfg.w_anchor_pos * anchor_pos + cfg.w_anchor_rot * anchor_rot
                   + cfg.w_body_pos * body_pos - cfg.w_action_rate * rate
+                  - cfg.w_action_size * size
                   - cfg.w_joint_limit * over)  # fmt: skip
         fell = (np.abs(anchor_err[:, 2]) > cfg.fall_height_err) | (rot_angle2 > cfg.fall_rot_err**2)
         fell |= self.qpos()[:, 2] < 0.55
