@@ -92,6 +92,9 @@ class TurnResult:
     first_motion_s: float | None  # wall time to the first phrase's reference motion
     llm_tokens: int = 0
     llm_s: float = 0.0
+    # Wall seconds each stage spent working (not waiting for its input) in this turn:
+    # where a turn's time goes, summed by `g1talk bench turn`.
+    stage_s: dict = field(default_factory=dict)
     raw_reply: str = ""  # the LLM's text before cleaning
     gestures: list = field(default_factory=list)  # (session time of the stroke, GestureEvent)
     falls: int = 0
@@ -461,6 +464,7 @@ class Session:
         self._turn_stop = stop
         wall0 = time.perf_counter()
         stats = {"first_audio": None, "first_motion": None, "llm_s": 0.0, "tokens": 0, "raw": ""}
+        busy = {"speech": 0.0, "gestures": 0.0, "physics": 0.0}  # stage -> working seconds
         streamer = ReplyStreamer()
         q_text: queue.Queue = queue.Queue()
         q_speech: queue.Queue = queue.Queue()
@@ -502,7 +506,13 @@ class Session:
                 except NothingToSayError:
                     continue
                 start = offset
-                for chunk in tts.stream(sentence):
+                pieces = tts.stream(sentence)
+                while True:
+                    t0 = time.perf_counter()
+                    chunk = next(pieces, None)
+                    busy["speech"] += time.perf_counter() - t0
+                    if chunk is None:
+                        break
                     if stop.is_set():
                         return
                     shifted = dataclasses.replace(
@@ -520,12 +530,17 @@ class Session:
         def motion_stage(put) -> None:
             turn = synth.turn()
             for chunk in _items(q_speech, stop):
+                t0 = time.perf_counter()
                 piece = turn.add(chunk)
+                busy["gestures"] += time.perf_counter() - t0
                 if stats["first_motion"] is None:
                     stats["first_motion"] = time.perf_counter() - wall0
                 put((chunk, piece))
             if not stop.is_set():
-                put((None, turn.finish()))
+                t0 = time.perf_counter()
+                piece = turn.finish()
+                busy["gestures"] += time.perf_counter() - t0
+                put((None, piece))
 
         threads = [_stage(self._pool, text_stage, q_text),
                    _stage(self._pool, speech_stage, q_speech),
@@ -572,12 +587,14 @@ class Session:
                         cb.on_gesture(ts, ev)
                 if piece.motion is not None:
                     self.ref.append(piece.motion)
+                t0 = time.perf_counter()
                 if chunk is None:  # the return to rest: add the pause, then step to its end
                     self.ref.append(_rest(max(pause, 0.0) + FUTURE_FRAMES / FPS))
                     result.falls += self._step_to(self.ref.end - 1 - FUTURE_FRAMES, cb,
                                                   self._player_hook(audio_start))  # fmt: skip
                 else:
                     result.falls += self._step_to(self.ref.end, cb, self._player_hook(audio_start))
+                busy["physics"] += time.perf_counter() - t0
             wait_futures(threads, timeout=5.0)
         except BaseException:
             interrupted = True  # Ctrl-C or a stage's error: stop the stages, keep what was said
@@ -585,6 +602,7 @@ class Session:
             self._stop.set()
             raise
         finally:
+            stats["stage_s"] = {"llm": stats["llm_s"], **busy}
             self._finish_turn(result, chunks, t_turn, stats, streamer, wall0)
             if interrupted:
                 wait_futures(threads, timeout=2.0)
@@ -611,6 +629,7 @@ class Session:
         result.first_motion_s = stats["first_motion"]
         result.llm_tokens = stats["tokens"]
         result.llm_s = stats["llm_s"]
+        result.stage_s = {k: round(v, 4) for k, v in stats.get("stage_s", {}).items()}
         result.raw_reply = stats["raw"]
         result.reply = " ".join(c.text for c in chunks) if chunks else streamer.reply
         result.words = sum(len(c.words) for c in chunks)

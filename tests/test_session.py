@@ -113,6 +113,9 @@ def test_two_turn_dialogue_makes_a_consistent_recording(tmp_path, synthesizer):
                                          "This is a big idea."]
     assert sentences == ["Good morning!", "I think this idea is really big.", "This is a big idea."]
     first, second = results
+    for r in results:  # where the time went: a robot turn has no LLM, every other stage worked
+        assert r.stage_s["llm"] == 0.0
+        assert all(0.0 < r.stage_s[k] < r.wall_s for k in ("speech", "gestures", "physics"))
     # One timeline: the second turn starts after the first one's speech, return to rest and pause.
     assert second.start >= first.start + first.speech_s + 0.4
 

@@ -406,6 +406,11 @@ def bench_turn(
         "time_to_first_audio_max_s": round(max(fa), 3),
         "mean_reply_words": round(sum(len(r.reply.split()) for r in rows) / len(rows), 1),
         "speech_s": round(speech, 1),
+        # Working seconds per stage over all turns (stages overlap, so they sum past wall_s;
+        # physics includes the tracker and the recording).
+        "stage_s": {k: round(sum(r.stage_s.get(k, 0.0) for r in rows), 2)
+                    for k in ("llm", "speech", "gestures", "physics")},  # fmt: skip
+        "wall_s": round(wall, 2),
         "gestures": sum(len(r.gestures) for r in rows),
         "falls": sum(r.falls for r in rows),
         "model": model_name,
