@@ -8,6 +8,14 @@ Sources, each optional except the procedural gestures:
 - any directory of G1Motion .npz files a user adds (e.g. retargeted BVH).
 The held-out split never enters training: whole G1 Moves files (every fifth, by name), random
 gestures from a separate seed range, and user clips by a stable hash of the file name.
+
+A clip is *executable* when the G1's motors can produce it at all: with the pelvis held still
+(no balance to keep), the waist and arm torques that inverse dynamics asks for stay within the
+effort limits and the joint speeds within the velocity limits (`motor_demand`). Several G1
+Moves dance and karate windows ask for up to 14x the arm motors' torque and 50 rad/s; no
+controller can track those, and every one of them made both controllers fall. The trainer drops
+clips that are not executable and the benchmark scores the executable ones (and reports the
+others apart).
 """
 
 from __future__ import annotations
@@ -47,6 +55,69 @@ class Clip:
     name: str
     motion: G1Motion  # 50 fps
     source: str  # "random", "library", "g1-moves", "user"
+
+
+@dataclass(frozen=True)
+class MotorDemand:
+    """Peak share of the motors' limits a reference asks of the waist and arms."""
+
+    torque: float  # max |tau| / effort limit, pelvis held still (inverse dynamics, no contacts)
+    speed: float  # max |qdot| / velocity limit
+
+    @property
+    def executable(self) -> bool:
+        return self.torque <= 1.0 and self.speed <= 1.0
+
+
+def motor_demand(motion: G1Motion, model=None) -> MotorDemand:
+    """What `motion` asks of the upper-body motors (see the module docstring)."""
+    import mujoco
+
+    from control.joints import ARM_JOINTS, WAIST_JOINTS, GainSet, gains
+    from control.robot import RobotIndex, load_model
+
+    if model is None:
+        model = load_model()
+        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    idx = RobotIndex.of(model)
+    d = mujoco.MjData(model)
+    limits = gains(GainSet.ANY2TRACK)  # the motors' limits; both gain sets share them
+    upper = list(WAIST_JOINTS) + list(ARM_JOINTS)
+    q = motion.joint_pos
+    dt = 1.0 / motion.fps
+    qd = np.gradient(q, dt, axis=0) if len(q) > 1 else np.zeros_like(q)
+    qdd = np.gradient(qd, dt, axis=0) if len(q) > 1 else np.zeros_like(q)
+    torque = 0.0
+    for k in range(len(q)):
+        d.qpos[:3], d.qpos[3:7] = motion.root_pos[k], motion.root_quat[k]
+        d.qpos[idx.qpos_adr] = q[k]
+        d.qvel[:] = 0.0
+        d.qvel[idx.dof_adr] = qd[k]
+        d.qacc[:] = 0.0
+        d.qacc[idx.dof_adr] = qdd[k]
+        mujoco.mj_inverse(model, d)
+        tau = d.qfrc_inverse[idx.dof_adr][upper]
+        torque = max(torque, float(np.max(np.abs(tau) / limits.effort_limit[upper])))
+    speed = float(np.max(np.abs(qd[:, upper]) / limits.velocity_limit[upper]))
+    return MotorDemand(round(torque, 3), round(speed, 3))
+
+
+def split_executable(clips: list[Clip]) -> tuple[list[Clip], list[tuple[Clip, MotorDemand]]]:
+    """(executable clips, [(clip, demand)] of the others), order kept."""
+    import mujoco
+
+    from control.robot import load_model
+
+    model = load_model()
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    ok, rejected = [], []
+    for c in clips:
+        demand = motor_demand(c.motion, model)
+        if demand.executable:
+            ok.append(c)
+        else:
+            rejected.append((c, demand))
+    return ok, rejected
 
 
 def random_gesture(seed: int, seconds: float = 10.0, tempo: float = 1.0) -> G1Motion:
@@ -157,7 +228,7 @@ def user_clips(directory: Path, held_out: bool) -> list[Clip]:
 
 def training_clips(n_random: int = 200, g1_moves: Path | None = None,
                    extra_dirs: tuple[Path, ...] = ()) -> list[Clip]:  # fmt: skip
-    """Everything the tracker trains on."""
+    """Everything the tracker trains on: the executable clips of every source."""
     clips = [Clip(f"random/{s}", random_gesture(s, tempo=0.7 + 0.6 * (s % 5) / 4), "random")
              for s in range(n_random)]  # fmt: skip
     clips += library_clips()
@@ -166,7 +237,7 @@ def training_clips(n_random: int = 200, g1_moves: Path | None = None,
         clips += g1_moves_clips(root, held_out=False)
     for d in extra_dirs:
         clips += user_clips(d, held_out=False)
-    return clips
+    return split_executable(clips)[0]
 
 
 HELD_OUT_SEED0 = 100_000

@@ -165,3 +165,18 @@ def test_ppo_improves_return_on_a_toy_tracking_task(tmp_path):
     trainer.train()
     rewards = [r["reward_mean"] for r in trainer.history]
     assert np.mean(rewards[-3:]) > np.mean(rewards[:2]) + 0.1
+
+
+def test_motor_demand_tells_executable_from_too_fast():
+    from control.clips import motor_demand, split_executable
+    from gesture.motion import G1Motion
+
+    calm = random_gesture(3, seconds=4.0)
+    demand = motor_demand(calm)
+    assert demand.executable and 0.0 < demand.torque < 1.0 and 0.0 < demand.speed < 1.0
+    # The same keyframes played five times faster: 25x the accelerations, 5x the speeds.
+    fast = G1Motion(calm.fps * 5, calm.root_pos, calm.root_quat, calm.joint_pos).resample(calm.fps)
+    too_fast = motor_demand(fast)
+    assert not too_fast.executable and too_fast.torque > 5 * demand.torque
+    ok, rejected = split_executable([Clip("calm", calm, "random"), Clip("fast", fast, "random")])
+    assert [c.name for c in ok] == ["calm"] and [c.name for c, _ in rejected] == ["fast"]

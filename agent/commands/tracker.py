@@ -48,7 +48,7 @@ def train_tracker(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         clip_set = training_clips(random_clips, g1_moves, tuple(clips))
-    console.print(f"training on {len(clip_set)} clips -> {out}")
+    console.print(f"training on {len(clip_set)} clips the motors can execute -> {out}")
     trainer = Trainer(cfg, out, clips=clip_set, log=console.print)
     with Progress(TextColumn("[bold]PPO"), BarColumn(), TextColumn("{task.completed:.2f}/"
                   "{task.total:.1f} M samples"), TextColumn("{task.fields[info]}"),
@@ -110,14 +110,20 @@ def bench_tracker(
     json_out: bool = typer.Option(False, "--json"),
     motions: Path | None = typer.Option(None, help="Directory of G1Motion clips to evaluate."),
     checkpoint: Path | None = typer.Option(None, help="Tracker checkpoint (default: shipped)."),
-    random_clips: int = typer.Option(30, help="Held-out random gestures (without --motions)."),
+    random_clips: int = typer.Option(45, help="Held-out random gestures (without --motions)."),
+    all_clips: bool = typer.Option(False, "--all-clips",
+                                   help="Score every clip, also those the motors cannot execute."),
     workers: int = typer.Option(2, help="Processes (clips are split between them)."),
     seed: int = typer.Option(0),
 ) -> None:
-    """Policy vs baseline on held-out clips: nominal, randomized physics, and a 40 N push."""
+    """Policy vs baseline on held-out clips: nominal, randomized physics, and a 40 N push.
+
+    Scored on the clips the G1's motors can execute (control.clips.motor_demand); the others
+    are run too and reported apart (`all_clips_*`), or scored with --all-clips.
+    """
     from concurrent.futures import ProcessPoolExecutor
 
-    from control.clips import held_out_clips, user_clips
+    from control.clips import held_out_clips, split_executable, user_clips
 
     if motions is not None:
         if not motions.is_dir():
@@ -130,7 +136,11 @@ def bench_tracker(
             warnings.simplefilter("ignore")
             clips = held_out_clips(random_clips)
     names = [c.name for c in clips]
-    console.print(f"evaluating {len(clips)} held-out clips with {workers} worker(s)")
+    executable, rejected = split_executable(clips)
+    scored = set(range(len(clips))) if all_clips else {names.index(c.name) for c in executable}
+    console.print(f"evaluating {len(clips)} held-out clips with {workers} worker(s); "
+                  f"{len(rejected)} ask more than the motors can give"
+                  f"{'' if all_clips else ' (reported apart)'}")  # fmt: skip
     jobs = [(i, c.motion, str(checkpoint) if checkpoint else None, seed + i)
             for i, c in enumerate(clips)]  # fmt: skip
     results = []
@@ -140,7 +150,14 @@ def bench_tracker(
         for r in pool.map(_evaluate_clip, jobs):
             results.append(r)
             bar.advance(task)
-    metrics = _summarize(results, names)
+    metrics = _summarize([r for r in results if r["index"] in scored], names)
+    everything = _summarize(results, names)
+    metrics["not_executable_clips"] = len(rejected)
+    for key in ("clips", "fall_rate", "baseline_fall_rate", "rmse_mean", "baseline_rmse_mean",
+                "push_survival", "baseline_push_survival"):  # fmt: skip
+        metrics[f"all_clips_{key}"] = everything[key]
+    metrics["not_executable"] = {c.name: {"torque": d.torque, "speed": d.speed}
+                                 for c, d in rejected}  # fmt: skip
     metrics["wall_s"] = round(time.time() - t0, 1)
     if not json_out:
         table = Table(title="Tracking RMSE (rad), held-out clips, nominal physics")
