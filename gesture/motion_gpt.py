@@ -271,7 +271,8 @@ class MotionGPT(nn.Module):
 
 def _norm(x: np.ndarray) -> np.ndarray:
     """LayerNorm of a vector without its gain and bias (those are folded into the next matrix)."""
-    xc = x - x.mean()
+    # float(x.sum()) / n, not x.mean(): numpy's mean wrapper cost 10 of this function's 18 us.
+    xc = x - float(x.sum()) / len(x)
     return xc * (1.0 / math.sqrt(float(xc @ xc) / len(xc) + 1e-5))  # python float: stays float32
 
 
