@@ -107,7 +107,11 @@ class Trainer:
         self.samples = int(meta.get("samples", 0))
         self.lr = float(meta.get("lr", self.cfg.lr))
         if self.log_path.is_file():
-            self.history = [json.loads(line) for line in self.log_path.read_text().splitlines()]
+            rows = [json.loads(line) for line in self.log_path.read_text().splitlines() if line]
+            # Iterations logged after the checkpoint was written are run again: drop them.
+            self.history = [r for r in rows if r["iteration"] <= self.iteration]
+            if len(self.history) < len(rows):
+                self.log_path.write_text("".join(json.dumps(r) + "\n" for r in self.history))
         self.log(f"resumed from {self.checkpoint_path}: iteration {self.iteration}, "
                  f"{self.samples / 1e6:.2f} M samples")  # fmt: skip
 

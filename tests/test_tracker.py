@@ -180,3 +180,24 @@ def test_motor_demand_tells_executable_from_too_fast():
     assert not too_fast.executable and too_fast.torque > 5 * demand.torque
     ok, rejected = split_executable([Clip("calm", calm, "random"), Clip("fast", fast, "random")])
     assert [c.name for c in ok] == ["calm"] and [c.name for c, _ in rejected] == ["fast"]
+
+
+def test_training_resumes_from_its_checkpoint_and_log(tmp_path):
+    import json
+
+    cfg = TrainConfig(num_envs=16, steps_per_iter=8, total_samples=16 * 8 * 3,
+                      policy=PolicyConfig(actor_hidden=(8,), critic_hidden=(8,), obs_dim=2,
+                                          action_dim=1))  # fmt: skip
+    out = tmp_path / "toy.safetensors"
+    first = Trainer(cfg, out, envs=ToyTracking(n=16), log=lambda *_: None)
+    first.train()
+    assert first.iteration == 3 and out.is_file()
+    # Iterations logged after the last checkpoint (a run killed between saves) are redone.
+    with first.log_path.open("a") as f:
+        f.write(json.dumps({**first.history[-1], "iteration": 4}) + "\n")
+    cfg.total_samples = 16 * 8 * 5
+    second = Trainer(cfg, out, envs=ToyTracking(n=16), log=lambda *_: None)
+    assert second.iteration == 3 and second.samples == 16 * 8 * 3
+    second.train()
+    logged = [json.loads(line)["iteration"] for line in second.log_path.read_text().splitlines()]
+    assert logged == [1, 2, 3, 4, 5]
