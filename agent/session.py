@@ -253,6 +253,20 @@ def _stage(pool: ThreadPoolExecutor, work: Callable[[Callable[[object], None]], 
     return pool.submit(run)
 
 
+def _timed(items: Iterator, busy: dict, key: str) -> Iterator:
+    """The items of an iterator, adding the time spent producing each to busy[key]."""
+    while True:
+        t0 = time.perf_counter()
+        item = next(items, _END)
+        busy[key] += time.perf_counter() - t0
+        if item is _END:
+            return
+        yield item
+
+
+_END = object()
+
+
 def _items(q: queue.Queue, stop: threading.Event,
            on_wait: Callable[[], None] | None = None) -> Iterator[object]:  # fmt: skip
     """Items of a stage queue until its end; re-raises a stage's exception."""
@@ -463,8 +477,9 @@ class Session:
         stop = threading.Event()  # this turn's stages end when it is set (never cleared)
         self._turn_stop = stop
         wall0 = time.perf_counter()
-        stats = {"first_audio": None, "first_motion": None, "llm_s": 0.0, "tokens": 0, "raw": ""}
         busy = {"speech": 0.0, "gestures": 0.0, "physics": 0.0}  # stage -> working seconds
+        stats = {"first_audio": None, "first_motion": None, "llm_s": 0.0, "tokens": 0, "raw": "",
+                 "busy": busy}  # fmt: skip
         streamer = ReplyStreamer()
         q_text: queue.Queue = queue.Queue()
         q_speech: queue.Queue = queue.Queue()
@@ -506,13 +521,7 @@ class Session:
                 except NothingToSayError:
                     continue
                 start = offset
-                pieces = tts.stream(sentence)
-                while True:
-                    t0 = time.perf_counter()
-                    chunk = next(pieces, None)
-                    busy["speech"] += time.perf_counter() - t0
-                    if chunk is None:
-                        break
+                for chunk in _timed(tts.stream(sentence), busy, "speech"):
                     if stop.is_set():
                         return
                     shifted = dataclasses.replace(
@@ -602,7 +611,6 @@ class Session:
             self._stop.set()
             raise
         finally:
-            stats["stage_s"] = {"llm": stats["llm_s"], **busy}
             self._finish_turn(result, chunks, t_turn, stats, streamer, wall0)
             if interrupted:
                 wait_futures(threads, timeout=2.0)
@@ -629,7 +637,8 @@ class Session:
         result.first_motion_s = stats["first_motion"]
         result.llm_tokens = stats["tokens"]
         result.llm_s = stats["llm_s"]
-        result.stage_s = {k: round(v, 4) for k, v in stats.get("stage_s", {}).items()}
+        stages = {"llm": stats["llm_s"], **stats["busy"]}
+        result.stage_s = {k: round(v, 4) for k, v in stages.items()}
         result.raw_reply = stats["raw"]
         result.reply = " ".join(c.text for c in chunks) if chunks else streamer.reply
         result.words = sum(len(c.words) for c in chunks)

@@ -742,16 +742,9 @@ def _load_voice(path: str, alignments: bool):
                 pass
         session = onnxruntime.InferenceSession(model, sess_options=_session_options(),
                                                providers=["CPUExecutionProvider"])  # fmt: skip
-        return PiperVoice(config=config, session=session,
-                          espeak_data_dir=_espeak_data_dir(), download_dir=Path.cwd())  # fmt: skip
+        return PiperVoice(config=config, session=session)  # piper's own espeak data
     except Exception as exc:  # a corrupt or foreign .onnx file, or a missing .json
         raise TTSError(f"cannot load piper voice {path}: {exc}") from exc
-
-
-def _espeak_data_dir() -> Path:
-    import piper
-
-    return Path(piper.__file__).parent / "espeak-ng-data"
 
 
 def load_voice(voice: str | Path | None = None, alignments: bool = True):

@@ -13,7 +13,7 @@ A clip is *executable* when the G1's motors can produce it at all: with the pelv
 (no balance to keep), the waist and arm torques that inverse dynamics asks for stay within the
 effort limits and the joint speeds within the velocity limits (`motor_demand`). Several G1
 Moves dance and karate windows ask for up to 14x the arm motors' torque and 50 rad/s; no
-controller can track those, and every one of them made both controllers fall. The trainer drops
+controller can track those, and they hold most of both controllers' falls. The trainer drops
 clips that are not executable and the benchmark scores the executable ones (and reports the
 others apart).
 """
@@ -69,16 +69,25 @@ class MotorDemand:
         return self.torque <= 1.0 and self.speed <= 1.0
 
 
+def _free_model():
+    """The G1 without contacts or constraints: inverse dynamics of the motion alone."""
+    import mujoco
+
+    from control.robot import load_model
+
+    model = load_model()
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    return model
+
+
 def motor_demand(motion: G1Motion, model=None) -> MotorDemand:
     """What `motion` asks of the upper-body motors (see the module docstring)."""
     import mujoco
 
     from control.joints import ARM_JOINTS, WAIST_JOINTS, GainSet, gains
-    from control.robot import RobotIndex, load_model
+    from control.robot import RobotIndex
 
-    if model is None:
-        model = load_model()
-        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    model = model if model is not None else _free_model()
     idx = RobotIndex.of(model)
     d = mujoco.MjData(model)
     limits = gains(GainSet.ANY2TRACK)  # the motors' limits; both gain sets share them
@@ -102,21 +111,17 @@ def motor_demand(motion: G1Motion, model=None) -> MotorDemand:
     return MotorDemand(round(torque, 3), round(speed, 3))
 
 
+def motor_demands(clips: list[Clip]) -> list[MotorDemand]:
+    """`motor_demand` of each clip (one model for all)."""
+    model = _free_model()
+    return [motor_demand(c.motion, model) for c in clips]
+
+
 def split_executable(clips: list[Clip]) -> tuple[list[Clip], list[tuple[Clip, MotorDemand]]]:
     """(executable clips, [(clip, demand)] of the others), order kept."""
-    import mujoco
-
-    from control.robot import load_model
-
-    model = load_model()
-    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-    ok, rejected = [], []
-    for c in clips:
-        demand = motor_demand(c.motion, model)
-        if demand.executable:
-            ok.append(c)
-        else:
-            rejected.append((c, demand))
+    demands = motor_demands(clips)
+    ok = [c for c, d in zip(clips, demands) if d.executable]
+    rejected = [(c, d) for c, d in zip(clips, demands) if not d.executable]
     return ok, rejected
 
 

@@ -71,6 +71,8 @@ class Trainer:
                                 nthread=config.threads, randomization=randomization,
                                 reward=RewardConfig())  # fmt: skip
         self.envs = envs
+        # The envs' own kernels are the loose end of the curriculum (it narrows them in place).
+        self._loose_sigmas = (envs.reward_cfg.arm_sigma, envs.reward_cfg.waist_sigma)
         self.model = ActorCritic(config.policy)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.lr = config.lr
@@ -134,11 +136,11 @@ class Trainer:
     # ------------------------------------------------------------------ training
     def _curriculum(self) -> None:
         cfg, r = self.cfg, self.envs.reward_cfg
-        loose = RewardConfig()
+        arm, waist = self._loose_sigmas
         span = max(1, cfg.sharpen_until_samples - cfg.sharpen_after_samples)
         x = float(np.clip((self.samples - cfg.sharpen_after_samples) / span, 0.0, 1.0))
-        r.arm_sigma = loose.arm_sigma * (cfg.sharp_arm_sigma / loose.arm_sigma) ** x
-        r.waist_sigma = loose.waist_sigma * (cfg.sharp_waist_sigma / loose.waist_sigma) ** x
+        r.arm_sigma = arm * (cfg.sharp_arm_sigma / arm) ** x
+        r.waist_sigma = waist * (cfg.sharp_waist_sigma / waist) ** x
 
     def collect(self):
         cfg, envs, model = self.cfg, self.envs, self.model

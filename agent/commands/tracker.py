@@ -123,7 +123,7 @@ def bench_tracker(
     """
     from concurrent.futures import ProcessPoolExecutor
 
-    from control.clips import held_out_clips, split_executable, user_clips
+    from control.clips import held_out_clips, motor_demands, user_clips
 
     if motions is not None:
         if not motions.is_dir():
@@ -136,8 +136,9 @@ def bench_tracker(
             warnings.simplefilter("ignore")
             clips = held_out_clips(random_clips)
     names = [c.name for c in clips]
-    executable, rejected = split_executable(clips)
-    scored = set(range(len(clips))) if all_clips else {names.index(c.name) for c in executable}
+    demands = motor_demands(clips)
+    rejected = [(c, d) for c, d in zip(clips, demands) if not d.executable]
+    scored = {i for i, d in enumerate(demands) if all_clips or d.executable}
     console.print(f"evaluating {len(clips)} held-out clips with {workers} worker(s); "
                   f"{len(rejected)} ask more than the motors can give"
                   f"{'' if all_clips else ' (reported apart)'}")  # fmt: skip
