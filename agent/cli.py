@@ -1,7 +1,9 @@
 """The `g1talk` command line: one typer app, commands grouped by concern.
 
-Each concern keeps its commands in `agent/commands/<concern>.py` with a `register(app, bench)`
-function; this module only assembles them and turns user errors into one line and exit code 2.
+Each concern keeps its commands in `agent/commands/<concern>.py` with a
+`register(app, bench, train)` function (the groups are passed in, not imported: under
+`python -m agent.cli` an import would see a second copy of this module); this module only
+assembles them and turns user errors into one line and exit code 2.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ app.add_typer(train_app, name="train")
 def _register_commands() -> None:
     try:
         for name in COMMAND_MODULES:
-            importlib.import_module(f"agent.commands.{name}").register(app, bench_app)
+            importlib.import_module(f"agent.commands.{name}").register(app, bench_app, train_app)
     except RuntimeError as exc:
         # mujoco rejects a bad MUJOCO_GL the moment it is imported, before any command runs.
         if "MUJOCO_GL" not in str(exc):

@@ -2,8 +2,8 @@
 
 A compact PPO: clipped surrogate, GAE, KL-adaptive learning rate, value bootstrapping on
 timeouts, asymmetric observations (the critic sees the noise-free observation). A tracking-
-reward curriculum sharpens the arm and waist kernels once balance is learned (FACTS.md: loose
-kernels first, sharp ones after). Checkpoints (safetensors weights + JSON state) and a JSONL
+reward curriculum sharpens the arm and waist kernels once balance is learned, the leg kernel
+after them (FACTS.md: loose kernels first, sharp ones after). Checkpoints (safetensors weights + JSON state) and a JSONL
 log are written at least every `checkpoint_minutes`; training resumes from them.
 """
 
@@ -20,6 +20,21 @@ import torch
 from control.clips import training_clips
 from control.envs import Randomization, RewardConfig, TrackingEnvs
 from control.tracker import ActorCritic, PolicyConfig, load_checkpoint, save_checkpoint
+
+
+@dataclass(frozen=True)
+class KernelSchedule:
+    """A RewardConfig kernel width narrowed geometrically to `sharp` between two sample counts."""
+
+    field: str
+    sharp: float
+    start_samples: int
+    end_samples: int
+
+    def width(self, loose: float, samples: int) -> float:
+        span = max(1, self.end_samples - self.start_samples)
+        x = float(np.clip((samples - self.start_samples) / span, 0.0, 1.0))
+        return loose * (self.sharp / loose) ** x
 
 
 @dataclass
@@ -43,12 +58,15 @@ class TrainConfig:
     threads: int = 2
     n_random_clips: int = 200
     # Tracking kernels narrow geometrically from the loose ones (RewardConfig) to the sharp
-    # ones between these sample counts: balance first, precision after (FACTS.md). A switch in
-    # one step (session 2) halved the reward and the policy did not recover its balance.
-    sharpen_after_samples: int = 3_000_000
-    sharpen_until_samples: int = 12_000_000
-    sharp_arm_sigma: float = 0.02
-    sharp_waist_sigma: float = 0.003
+    # ones over each schedule's sample span: balance first, precision after (FACTS.md). A
+    # switch in one step (session 2) halved the reward and the policy did not recover its
+    # balance. The legs come last: the policy leans on them for balance, and at 14.5 M samples
+    # their loose kernel left its leg RMSE at twice the baseline's (0.063 vs 0.034 rad).
+    sharpening: tuple[KernelSchedule, ...] = (
+        KernelSchedule("arm_sigma", 0.02, 3_000_000, 12_000_000),
+        KernelSchedule("waist_sigma", 0.003, 3_000_000, 12_000_000),
+        KernelSchedule("leg_sigma", 0.01, 15_000_000, 24_000_000),
+    )
     checkpoint_minutes: float = 5.0
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
@@ -72,7 +90,7 @@ class Trainer:
                                 reward=RewardConfig())  # fmt: skip
         self.envs = envs
         # The envs' own kernels are the loose end of the curriculum (it narrows them in place).
-        self._loose_sigmas = (envs.reward_cfg.arm_sigma, envs.reward_cfg.waist_sigma)
+        self._loose = {k.field: getattr(envs.reward_cfg, k.field) for k in config.sharpening}
         self.model = ActorCritic(config.policy)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.lr = config.lr
@@ -135,12 +153,8 @@ class Trainer:
 
     # ------------------------------------------------------------------ training
     def _curriculum(self) -> None:
-        cfg, r = self.cfg, self.envs.reward_cfg
-        arm, waist = self._loose_sigmas
-        span = max(1, cfg.sharpen_until_samples - cfg.sharpen_after_samples)
-        x = float(np.clip((self.samples - cfg.sharpen_after_samples) / span, 0.0, 1.0))
-        r.arm_sigma = arm * (cfg.sharp_arm_sigma / arm) ** x
-        r.waist_sigma = waist * (cfg.sharp_waist_sigma / waist) ** x
+        for k in self.cfg.sharpening:
+            setattr(self.envs.reward_cfg, k.field, k.width(self._loose[k.field], self.samples))
 
     def collect(self):
         cfg, envs, model = self.cfg, self.envs, self.model
@@ -198,6 +212,15 @@ class Trainer:
         return batch, stats
 
     def update(self, batch) -> dict:
+        # The physics threads are idle during the update: let torch have the cores
+        # (1.04 -> 0.65 s an update here), and give them back for the rollouts.
+        torch.set_num_threads(self.cfg.threads)
+        try:
+            return self._ppo_epochs(batch)
+        finally:
+            torch.set_num_threads(1)
+
+    def _ppo_epochs(self, batch) -> dict:
         cfg, model = self.cfg, self.model
         n = batch["obs_a"].shape[0]
         adv = batch["adv"]
@@ -263,6 +286,7 @@ class Trainer:
                     "lr": self.lr,
                     "action_std": float(torch.exp(self.model.log_std.detach()).mean()),
                     "arm_sigma": self.envs.reward_cfg.arm_sigma,
+                    "leg_sigma": self.envs.reward_cfg.leg_sigma,
                     **upd,
                 }
                 self.history.append(rec)

@@ -201,3 +201,12 @@ def test_training_resumes_from_its_checkpoint_and_log(tmp_path):
     second.train()
     logged = [json.loads(line)["iteration"] for line in second.log_path.read_text().splitlines()]
     assert logged == [1, 2, 3, 4, 5]
+
+
+def test_kernel_schedule_narrows_geometrically_between_its_sample_counts():
+    from control.train import KernelSchedule
+
+    k = KernelSchedule("leg_sigma", 0.01, 1_000, 3_000)
+    assert k.width(0.04, 0) == pytest.approx(0.04)
+    assert k.width(0.04, 2_000) == pytest.approx(0.02)  # the geometric mean halfway
+    assert k.width(0.04, 10_000) == pytest.approx(0.01)

@@ -470,7 +470,7 @@ def bench_soak(
     print_metrics(console, metrics, json_out)
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
     app.command()(chat)
     app.command()(run)
     app.command()(say)

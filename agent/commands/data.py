@@ -287,7 +287,7 @@ def plot_window(corpus, out: Path, take_id: str | None = None, start: float | No
     return out
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
     data_app.command()(bootstrap)
     data_app.command()(prepare)
     data_app.command()(stats)

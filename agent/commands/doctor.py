@@ -78,5 +78,5 @@ def doctor() -> None:
     Console().print(table)
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
     app.command()(doctor)

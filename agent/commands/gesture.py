@@ -79,7 +79,7 @@ def record_kinematic(out: Path, motion, utterance, events, title: str, speech_st
     return out
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
     @app.command("gesture")
     def gesture_cmd(
         text: str = typer.Argument(..., help="What the robot says."),

@@ -180,9 +180,7 @@ def bench_gpt(
     print_metrics(console, metrics, json_out, skip=("rmse_per_joint",))
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
-    from agent.cli import train_app
-
-    train_app.command("gpt")(train_gpt_cmd)
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
+    train.command("gpt")(train_gpt_cmd)
     app.command("gesture-from-audio")(gesture_from_audio)
     bench.command("gpt")(bench_gpt)

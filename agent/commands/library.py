@@ -193,7 +193,7 @@ def bench_library(
     print_metrics(console, metrics, json_out)
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
     library_app.command("list")(list_gestures)
     library_app.command()(show)
     library_app.command()(validate)

@@ -124,6 +124,6 @@ def bench_render(
     print_metrics(console, metrics, json_out)
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
     app.command()(render)
     bench.command("render")(bench_render)

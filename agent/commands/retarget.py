@@ -218,6 +218,6 @@ def bench_retarget(
     print(json.dumps(metrics))
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
     app.command()(retarget)
     bench.command("retarget")(bench_retarget)

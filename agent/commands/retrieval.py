@@ -164,6 +164,6 @@ def bench_retrieval(
     print_metrics(console, metrics, json_out)
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
     app.command()(retrieve)
     bench.command("retrieval")(bench_retrieval)

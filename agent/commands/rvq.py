@@ -181,10 +181,8 @@ def bench_rvq(
     print_metrics(console, metrics, json_out, skip=("rmse_per_joint",))
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
-    from agent.cli import train_app
-
-    train_app.command("rvq")(train_rvq_cmd)
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
+    train.command("rvq")(train_rvq_cmd)
     rvq_app.command("reconstruct")(reconstruct)
     app.add_typer(rvq_app, name="rvq")
     bench.command("rvq")(bench_rvq)

@@ -94,6 +94,6 @@ def bench_sim(
     print_metrics(console, metrics, json_out)
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
     app.command()(replay)
     bench.command("sim")(bench_sim)

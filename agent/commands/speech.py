@@ -261,7 +261,7 @@ def bench_tts(
         Console().print(metrics)
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
     app.command()(speak)
     app.command()(features)
     bench.command("tts")(bench_tts)

@@ -278,10 +278,8 @@ def _summarize(results: list[dict], names: list[str]) -> dict:
     }
 
 
-def register(app: typer.Typer, bench: typer.Typer) -> None:
-    from agent.cli import train_app
-
-    train_app.command("tracker")(train_tracker)
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
+    train.command("tracker")(train_tracker)
     app.command()(track)
     motion_app.command("import-csv")(import_csv)
     app.add_typer(motion_app, name="motion")
