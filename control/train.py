@@ -2,9 +2,10 @@
 
 A compact PPO: clipped surrogate, GAE, KL-adaptive learning rate, value bootstrapping on
 timeouts, asymmetric observations (the critic sees the noise-free observation). A tracking-
-reward curriculum sharpens the arm and waist kernels once balance is learned, the leg kernel
-after them (FACTS.md: loose kernels first, sharp ones after). Checkpoints (safetensors weights + JSON state) and a JSONL
-log are written at least every `checkpoint_minutes`; training resumes from them.
+reward curriculum sharpens the arm and waist kernels once balance is learned, then the leg
+kernel and the arms further (FACTS.md: loose kernels first, sharp ones after). Checkpoints
+(safetensors weights + JSON state) and a JSONL log are written at least every
+`checkpoint_minutes`; training resumes from them.
 """
 
 from __future__ import annotations
@@ -24,17 +25,16 @@ from control.tracker import ActorCritic, PolicyConfig, load_checkpoint, save_che
 
 @dataclass(frozen=True)
 class KernelSchedule:
-    """A RewardConfig kernel width narrowed geometrically to `sharp` between two sample counts."""
+    """A RewardConfig kernel width against samples: (samples, width) knots, geometric in between
+    and held beyond the first and last knot."""
 
     field: str
-    sharp: float
-    start_samples: int
-    end_samples: int
+    knots: tuple[tuple[int, float], ...]
 
-    def width(self, loose: float, samples: int) -> float:
-        span = max(1, self.end_samples - self.start_samples)
-        x = float(np.clip((samples - self.start_samples) / span, 0.0, 1.0))
-        return loose * (self.sharp / loose) ** x
+    def width(self, samples: int) -> float:
+        at = np.array([k[0] for k in self.knots], float)
+        log_w = np.log([k[1] for k in self.knots])
+        return float(np.exp(np.interp(samples, at, log_w)))
 
 
 @dataclass
@@ -57,15 +57,17 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     n_random_clips: int = 200
-    # Tracking kernels narrow geometrically from the loose ones (RewardConfig) to the sharp
-    # ones over each schedule's sample span: balance first, precision after (FACTS.md). A
-    # switch in one step (session 2) halved the reward and the policy did not recover its
-    # balance. The legs come last: the policy leans on them for balance, and at 14.5 M samples
-    # their loose kernel left its leg RMSE at twice the baseline's (0.063 vs 0.034 rad).
+    # Tracking kernels narrow geometrically from loose to sharp: balance first, precision
+    # after (FACTS.md). A switch in one step (session 2) halved the reward and the policy did
+    # not recover its balance. At 14.5 M samples the policy's joint RMSE was still twice the
+    # baseline's (legs 0.063 vs 0.034 rad, a third of it a constant offset; arms 0.034 vs
+    # 0.017), so a second stage narrows the leg kernel, which it leans on for balance, and
+    # the arm kernel further.
     sharpening: tuple[KernelSchedule, ...] = (
-        KernelSchedule("arm_sigma", 0.02, 3_000_000, 12_000_000),
-        KernelSchedule("waist_sigma", 0.003, 3_000_000, 12_000_000),
-        KernelSchedule("leg_sigma", 0.01, 15_000_000, 24_000_000),
+        KernelSchedule("arm_sigma", ((3_000_000, 0.3), (12_000_000, 0.02), (15_000_000, 0.02),
+                                     (24_000_000, 0.005))),  # fmt: skip
+        KernelSchedule("waist_sigma", ((3_000_000, 0.03), (12_000_000, 0.003))),
+        KernelSchedule("leg_sigma", ((15_000_000, 0.05), (24_000_000, 0.01))),
     )
     checkpoint_minutes: float = 5.0
     policy: PolicyConfig = field(default_factory=PolicyConfig)
@@ -89,8 +91,6 @@ class Trainer:
                                 nthread=config.threads, randomization=randomization,
                                 reward=RewardConfig())  # fmt: skip
         self.envs = envs
-        # The envs' own kernels are the loose end of the curriculum (it narrows them in place).
-        self._loose = {k.field: getattr(envs.reward_cfg, k.field) for k in config.sharpening}
         self.model = ActorCritic(config.policy)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=config.lr)
         self.lr = config.lr
@@ -154,7 +154,7 @@ class Trainer:
     # ------------------------------------------------------------------ training
     def _curriculum(self) -> None:
         for k in self.cfg.sharpening:
-            setattr(self.envs.reward_cfg, k.field, k.width(self._loose[k.field], self.samples))
+            setattr(self.envs.reward_cfg, k.field, k.width(self.samples))
 
     def collect(self):
         cfg, envs, model = self.cfg, self.envs, self.model

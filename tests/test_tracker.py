@@ -203,10 +203,12 @@ def test_training_resumes_from_its_checkpoint_and_log(tmp_path):
     assert logged == [1, 2, 3, 4, 5]
 
 
-def test_kernel_schedule_narrows_geometrically_between_its_sample_counts():
+def test_kernel_schedule_narrows_geometrically_between_its_knots():
     from control.train import KernelSchedule
 
-    k = KernelSchedule("leg_sigma", 0.01, 1_000, 3_000)
-    assert k.width(0.04, 0) == pytest.approx(0.04)
-    assert k.width(0.04, 2_000) == pytest.approx(0.02)  # the geometric mean halfway
-    assert k.width(0.04, 10_000) == pytest.approx(0.01)
+    k = KernelSchedule("leg_sigma", ((1_000, 0.04), (3_000, 0.01), (5_000, 0.01), (6_000, 0.0025)))
+    assert k.width(0) == pytest.approx(0.04)
+    assert k.width(2_000) == pytest.approx(0.02)  # the geometric mean halfway
+    assert k.width(4_000) == pytest.approx(0.01)
+    assert k.width(5_500) == pytest.approx(0.005)
+    assert k.width(10_000) == pytest.approx(0.0025)
