@@ -20,6 +20,7 @@ import torch
 
 from control.clips import training_clips
 from control.envs import Randomization, RewardConfig, TrackingEnvs
+from control.graceful import StopOnSignal
 from control.tracker import ActorCritic, PolicyConfig, load_checkpoint, save_checkpoint
 
 
@@ -262,8 +263,8 @@ class Trainer:
     def train(self, progress=None) -> None:
         cfg = self.cfg
         per_iter = cfg.num_envs * cfg.steps_per_iter
-        with self.log_path.open("a") as logf:
-            while self.samples < cfg.total_samples:
+        with self.log_path.open("a") as logf, StopOnSignal() as stop:
+            while self.samples < cfg.total_samples and not stop.requested:
                 t0 = time.time()
                 self._curriculum()
                 batch, stats = self.collect()
@@ -299,6 +300,10 @@ class Trainer:
                     self.plot()
         self.save()
         self.plot()
+        if stop.requested:
+            self.log(f"stopped: checkpoint {self.checkpoint_path} at {self.samples / 1e6:.2f} M "
+                     "samples (run the same command to resume)")  # fmt: skip
+        stop.raise_if_requested()
 
     def plot(self) -> Path | None:
         return plot_training_log(self.log_path, self.out.with_suffix(".png"))

@@ -25,6 +25,7 @@ import torch
 import torch.nn.functional as F
 
 from control.checkpoint_io import load_tensors, save_tensors
+from control.graceful import StopOnSignal
 from gesture.audio_features import FeatureNormalizer
 from gesture.motion_gpt import (
     GPTConfig,
@@ -228,7 +229,7 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
     t_start = last_save = time.time()
     out.parent.mkdir(parents=True, exist_ok=True)
     names = [f"{p}{lv}" for p, lv in model.cfg.chain]
-    with log_path.open("a") as log:
+    with log_path.open("a") as log, StopOnSignal() as stop:
         while step < cfg.steps:
             lr = _lr(cfg, step)
             for g in opt.param_groups:
@@ -248,20 +249,22 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
                     best = rec["val_loss"]
                     save_gpt(model, data.audio_norm, best_path, {**meta, "step": step,
                                                                  "best_val": best})  # fmt: skip
-            out_of_time = cfg.max_minutes > 0 and time.time() - t_start > 60 * cfg.max_minutes
-            if step % 10 == 0 or "val_loss" in rec or step == cfg.steps or out_of_time:
-                log.write(json.dumps(rec) + "\n")
-                log.flush()
             if progress is not None:
                 progress(rec)
+            out_of_time = cfg.max_minutes > 0 and time.time() - t_start > 60 * cfg.max_minutes
+            final_step = out_of_time or stop.requested
+            if step % 10 == 0 or "val_loss" in rec or step == cfg.steps or final_step:
+                log.write(json.dumps(rec) + "\n")
+                log.flush()
             due = time.time() - last_save > 60 * cfg.checkpoint_minutes
-            if due or step == cfg.steps or out_of_time:
+            if due or step == cfg.steps or final_step:
                 save_gpt(model, data.audio_norm, out, {**meta, "step": step, "best_val": best})
                 _save_optimizer(opt, state_path)
                 last_save = time.time()
-            if out_of_time:
+            if final_step:
                 break
     plot_gpt_log(log_path, out.with_suffix(".png"))
+    stop.raise_if_requested()
     model.eval()
     return model
 

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from control.graceful import StopOnSignal
 from gesture.motion import REFERENCE_FPS, G1Motion
 from gesture.rvq import PARTS, MotionTokenizer, Normalizer, RVQConfig, motion_features
 from gesture.rvq import reconstruction_losses
@@ -107,7 +108,7 @@ def train_rvq(motions: list[G1Motion], out: Path, cfg: RVQTrainConfig = RVQTrain
     dhash = data_hash(motions)
     last_save = time.time()
     out.parent.mkdir(parents=True, exist_ok=True)
-    with log_path.open("a") as log:
+    with log_path.open("a") as log, StopOnSignal() as stop:
         while step < cfg.steps:
             lr = float(cfg.lr * 0.5 * (1 + np.cos(np.pi * step / cfg.steps)))  # cosine decay
             for g in opt.param_groups:
@@ -134,10 +135,14 @@ def train_rvq(motions: list[G1Motion], out: Path, cfg: RVQTrainConfig = RVQTrain
                 log.flush()
             if progress is not None:
                 progress(rec)
-            if time.time() - last_save > 60 * cfg.checkpoint_minutes or step == cfg.steps:
+            due = time.time() - last_save > 60 * cfg.checkpoint_minutes
+            if due or step == cfg.steps or stop.requested:
                 _save(model, opt, out, state_path, step, cfg, dhash, sources)
                 last_save = time.time()
+            if stop.requested:
+                break
     plot_rvq_log(log_path, out.with_suffix(".png"))
+    stop.raise_if_requested()
     model.eval()
     return model
 

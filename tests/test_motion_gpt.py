@@ -256,6 +256,18 @@ def test_trainer_caches_tokens_resumes_and_plots(tmp_path, tok):
     assert json.loads(out.with_suffix(".json").read_text())["step"] == 30
     assert out.with_suffix(".png").is_file() and out.with_suffix(".best.safetensors").is_file()
     assert BeatGenerator.load(out, tok).stream().generate(_audio(9))["body"].shape == (4, 3)
+    # Ctrl-C: the step finishes, is logged and saved, and the interrupt reaches the CLI.
+    import os
+    import signal
+
+    def press_ctrl_c(rec):
+        if rec["step"] == 33:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        train_gpt(data, out, {"step": 3}, GPTTrainConfig(steps=40, batch=4, eval_every=10,
+                                                         warmup=5), progress=press_ctrl_c)
+    assert json.loads(out.with_suffix(".json").read_text())["step"] == 33
     data.rvq_hash = "another"
     with pytest.raises(GPTError, match="trained against RVQ-VAE"):
         train_gpt(data, out, {}, GPTTrainConfig(steps=40, batch=4))

@@ -83,3 +83,19 @@ def test_missing_checkpoint_is_a_user_error(tmp_path):
     with pytest.raises(RVQError, match="not found"):
         MotionTokenizer.load(tmp_path / "nope.safetensors")
     assert CHECKPOINT.name == "rvq.safetensors"
+
+
+def test_ctrl_c_saves_the_step_it_stopped_at(tmp_path, clips):
+    import os
+    import signal
+
+    cfg = RVQTrainConfig(steps=50, batch=4, window=32)
+    out = tmp_path / "tiny.safetensors"
+
+    def press_ctrl_c(rec):
+        if rec["step"] == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        train_rvq(clips, out, cfg, model_cfg=TINY, progress=press_ctrl_c)
+    assert MotionTokenizer.load(out)[1]["step"] == 3

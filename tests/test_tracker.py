@@ -212,3 +212,27 @@ def test_kernel_schedule_narrows_geometrically_between_its_knots():
     assert k.width(4_000) == pytest.approx(0.01)
     assert k.width(5_500) == pytest.approx(0.005)
     assert k.width(10_000) == pytest.approx(0.0025)
+
+
+def test_ctrl_c_finishes_the_iteration_saves_and_resumes_there(tmp_path):
+    import json
+    import os
+    import signal
+
+    from control.tracker import load_checkpoint
+
+    cfg = TrainConfig(num_envs=16, steps_per_iter=8, total_samples=16 * 8 * 6,
+                      policy=PolicyConfig(actor_hidden=(8,), critic_hidden=(8,), obs_dim=2,
+                                          action_dim=1))  # fmt: skip
+    out = tmp_path / "toy.safetensors"
+    trainer = Trainer(cfg, out, envs=ToyTracking(n=16), log=lambda *_: None)
+
+    def press_ctrl_c(rec):
+        if rec["iteration"] == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt):
+        trainer.train(progress=press_ctrl_c)
+    assert load_checkpoint(out)[1]["iteration"] == 2
+    assert [json.loads(x)["iteration"] for x in trainer.log_path.read_text().splitlines()] == [1, 2]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
