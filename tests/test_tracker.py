@@ -182,12 +182,17 @@ def test_motor_demand_tells_executable_from_too_fast():
     assert [c.name for c in ok] == ["calm"] and [c.name for c, _ in rejected] == ["fast"]
 
 
+def _tiny_toy_config(iterations: int) -> TrainConfig:
+    """16 toy envs, 8 steps an iteration, a one-layer policy."""
+    return TrainConfig(num_envs=16, steps_per_iter=8, total_samples=16 * 8 * iterations,
+                       policy=PolicyConfig(actor_hidden=(8,), critic_hidden=(8,), obs_dim=2,
+                                           action_dim=1))  # fmt: skip
+
+
 def test_training_resumes_from_its_checkpoint_and_log(tmp_path):
     import json
 
-    cfg = TrainConfig(num_envs=16, steps_per_iter=8, total_samples=16 * 8 * 3,
-                      policy=PolicyConfig(actor_hidden=(8,), critic_hidden=(8,), obs_dim=2,
-                                          action_dim=1))  # fmt: skip
+    cfg = _tiny_toy_config(iterations=3)
     out = tmp_path / "toy.safetensors"
     first = Trainer(cfg, out, envs=ToyTracking(n=16), log=lambda *_: None)
     first.train()
@@ -221,9 +226,7 @@ def test_ctrl_c_finishes_the_iteration_saves_and_resumes_there(tmp_path):
 
     from control.tracker import load_checkpoint
 
-    cfg = TrainConfig(num_envs=16, steps_per_iter=8, total_samples=16 * 8 * 6,
-                      policy=PolicyConfig(actor_hidden=(8,), critic_hidden=(8,), obs_dim=2,
-                                          action_dim=1))  # fmt: skip
+    cfg = _tiny_toy_config(iterations=6)
     out = tmp_path / "toy.safetensors"
     trainer = Trainer(cfg, out, envs=ToyTracking(n=16), log=lambda *_: None)
 
