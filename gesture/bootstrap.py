@@ -68,6 +68,7 @@ from gesture.corpus import (
     SPLITS,
     WINDOW_HOP,
     WINDOW_LENGTH,
+    TakeInfo,
     TakeRecord,
     WindowSpec,
     finish_corpus,
@@ -930,8 +931,7 @@ def generate_take(plan: TakePlan, resources: Resources) -> TakeRecord:
     spoken = speak_take(plan, resources.voice)
     feats = extract(spoken.audio, spoken.sample_rate)
     prominence = word_prominence(feats, spoken.words)
-    rng = np.random.default_rng([plan.seed, 11])
-    composed = Composer(resources, rng, plan.expressiveness).compose(
+    composed = Composer(resources, _motion_rng(plan.seed), plan.expressiveness).compose(
         spoken.words, prominence, feats.num_frames
     )
     return TakeRecord(
@@ -951,6 +951,33 @@ def generate_take(plan: TakePlan, resources: Resources) -> TakeRecord:
             "gestures_dropped": composed.dropped, "gestures_shrunk": composed.shrunk,
         },
     )
+
+
+def _motion_rng(take_seed: int, draw: int = 0) -> np.random.Generator:
+    """The composer's generator for a take; draw 0 is the one the take was made with."""
+    return np.random.default_rng([take_seed, 11 + draw])
+
+
+def recompose_take(info: TakeInfo, resources: Resources, draw: int) -> G1Motion:
+    """A bootstrap take's motion composed again from its recorded words, prominence and
+    expressiveness with another random draw (draw 0 gives the recorded motion back).
+
+    Other draws are what a perfect model of the corpus process would produce for the same
+    speech: `bench gpt` scores them as the floor of the per-take FGD.
+    """
+    from agent.tts import Word
+    from gesture.audio_features import WordProminence
+
+    if info.source.get("kind") != "bootstrap":
+        raise BootstrapError(f"take {info.take_id} is not a bootstrap take")
+    words = [Word(w["text"], w["start"], w["end"], w["stress_time"], w["stress"])
+             for w in info.words]  # fmt: skip
+    # The composer reads times, scores and the prominent flag, not the energy or pitch.
+    prominence = [WordProminence(w["text"], w["start"], w["end"], w["score"], w["peak_time"],
+                                 0.0, float("nan"), w["prominent"]) for w in info.words]  # fmt: skip
+    composer = Composer(resources, _motion_rng(info.source["seed"], draw),
+                        info.source["expressiveness"])  # fmt: skip
+    return composer.compose(words, prominence, info.num_frames).motion
 
 
 # ----------------------------------------------------------------------------- the corpus

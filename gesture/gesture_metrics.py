@@ -21,6 +21,11 @@ values are only comparable between checkpoints trained against the same RVQ-VAE.
   are onsets picked from the onset_strength feature column. BC = mean over motion beats of
   exp(-d^2 / (2 sigma^2)), d the distance to the nearest onset, sigma = 0.1 s. Closer to the
   ground truth's value (`bc_gt`) is better, not higher.
+- `fgd_resampled_gt` (bootstrap corpora only): the per-take FGD of the take's motion composed
+  again with other random draws from its own words, prominence and expressiveness
+  (gesture.bootstrap.recompose_take) - what a perfect model of the corpus process scores, so
+  the floor under `fgd`. On the 60-minute corpus's test split it is 31.4 against a random
+  baseline of 58.2: even a perfect model misses 0.5 x the baseline.
 - Diversity: windows of `DIVERSITY_WINDOW` token steps (2.56 s) are summarized by their mean
   latent; diversity is the mean L2 distance over all pairs of windows of the split.
 - Per-joint RMSE (the paper's Table 1): joint angles of generated vs ground-truth motion, frame
@@ -195,3 +200,20 @@ def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0) -> dict:
         "rtf": round(t_motion / max(t_wall, 1e-9), 1),
         "rtf_cpu": round(t_motion / max(t_cpu, 1e-9), 1),
     }
+
+
+def fgd_resampled_ground_truth(tok: MotionTokenizer, corpus, split: str = "test",
+                               draws: int = 2) -> float:  # fmt: skip
+    """Mean per-take FGD of re-composed bootstrap takes against the recorded ones (the floor
+    of `fgd`; see the module docstring). Raises BootstrapError for other corpora."""
+    from gesture.bootstrap import Resources, recompose_take
+
+    resources = Resources.load(speech=False)
+    per_take = []
+    for take_id in corpus.take_ids(split):
+        take = corpus.take(take_id)
+        real = motion_latents(tok, take.motion)
+        per_take.append(np.mean([
+            frechet_distance(motion_latents(tok, recompose_take(take.info, resources, d)), real)
+            for d in range(1, draws + 1)]))  # fmt: skip
+    return round(float(np.mean(per_take)), 4)

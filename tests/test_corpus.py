@@ -437,3 +437,31 @@ def test_windows_and_corpus_errors(tmp_path):
     (tmp_path / "full" / "x.txt").write_text("x")
     with pytest.raises(CorpusError, match="not empty"):
         start_corpus(tmp_path / "full", "bootstrap", {"seed": 1})
+
+
+def test_recompose_gives_the_take_back_for_draw_0_and_another_motion_otherwise(tiny, resources):
+    from gesture.bootstrap import recompose_take
+
+    out, _, _ = tiny
+    corpus = Corpus(out)
+    info = max(corpus.takes(), key=lambda i: len(i.events))
+    recorded = corpus.take(info.take_id).motion
+    again = recompose_take(info, resources, draw=0)
+    # The take's words are stored rounded to 0.1 ms, so the same draw lands within 1e-3 rad.
+    assert np.abs(again.joint_pos - recorded.joint_pos).max() < 1e-3
+    other = recompose_take(info, resources, draw=1)
+    assert other.num_frames == recorded.num_frames
+    assert np.abs(other.joint_pos - recorded.joint_pos).max() > 0.01
+
+
+def test_fgd_floor_of_a_bootstrap_split_is_finite_and_positive(tiny):
+    import torch
+
+    from gesture.gesture_metrics import fgd_resampled_ground_truth
+    from gesture.rvq import MotionTokenizer, RVQConfig
+
+    torch.manual_seed(0)
+    tok = MotionTokenizer(RVQConfig(width=16, code_dim=8, levels=2, codes=16, res_blocks=1))
+    corpus = Corpus(tiny[0])
+    floor = fgd_resampled_ground_truth(tok, corpus, "train", draws=1)
+    assert np.isfinite(floor) and floor > 0

@@ -156,7 +156,7 @@ def bench_gpt(
     """Held-out FGD, Beat Consistency, Diversity, per-joint RMSE and speed of the Motion-GPT."""
     import torch
 
-    from gesture.gesture_metrics import evaluate_generator
+    from gesture.gesture_metrics import evaluate_generator, fgd_resampled_ground_truth
     from gesture.motion_gpt import BeatGenerator
     from gesture.rvq import MotionTokenizer
 
@@ -172,6 +172,8 @@ def bench_gpt(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         metrics = evaluate_generator(gen, corpus, split, seed)
+        if corpus.kind == "bootstrap":
+            metrics["fgd_resampled_gt"] = fgd_resampled_ground_truth(gen.tokenizer, corpus, split)
     metrics["checkpoint_step"] = gen.meta.get("step")
     table = Table("joint", "RMSE (rad)", "paper Table 1", title="per-joint RMSE vs the paper")
     for name, v in metrics["rmse_per_joint"].items():
