@@ -24,18 +24,21 @@ from control.graceful import StopOnSignal
 from control.tracker import ActorCritic, PolicyConfig, load_checkpoint, save_checkpoint
 
 
+def geometric_knots(knots: tuple[tuple[int, float], ...], samples: int) -> float:
+    """The value at `samples` of (samples, value) knots: geometric in between, held outside."""
+    at = np.array([k[0] for k in knots], float)
+    return float(np.exp(np.interp(samples, at, np.log([k[1] for k in knots]))))
+
+
 @dataclass(frozen=True)
 class KernelSchedule:
-    """A RewardConfig kernel width against samples: (samples, width) knots, geometric in between
-    and held beyond the first and last knot."""
+    """A RewardConfig kernel width against samples, as (samples, width) knots."""
 
     field: str
     knots: tuple[tuple[int, float], ...]
 
     def width(self, samples: int) -> float:
-        at = np.array([k[0] for k in self.knots], float)
-        log_w = np.log([k[1] for k in self.knots])
-        return float(np.exp(np.interp(samples, at, log_w)))
+        return geometric_knots(self.knots, samples)
 
 
 @dataclass
@@ -70,6 +73,10 @@ class TrainConfig:
         KernelSchedule("waist_sigma", ((3_000_000, 0.03), (12_000_000, 0.003))),
         KernelSchedule("leg_sigma", ((15_000_000, 0.05), (24_000_000, 0.01))),
     )
+    # A ceiling on the policy's exploration std (on tanh's input), lowered with the second
+    # sharpening stage: at std 0.3 the servo targets jittered by up to 0.1 rad, five times the
+    # precision the sharp kernels ask for, and the learned std did not come down by itself.
+    action_std_cap: tuple[tuple[int, float], ...] = ((15_000_000, 0.35), (24_000_000, 0.1))
     checkpoint_minutes: float = 5.0
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
@@ -156,6 +163,9 @@ class Trainer:
     def _curriculum(self) -> None:
         for k in self.cfg.sharpening:
             setattr(self.envs.reward_cfg, k.field, k.width(self.samples))
+        cap = np.log(geometric_knots(self.cfg.action_std_cap, self.samples))
+        with torch.no_grad():
+            self.model.log_std.clamp_(max=float(cap))
 
     def collect(self):
         cfg, envs, model = self.cfg, self.envs, self.model

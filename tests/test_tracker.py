@@ -219,6 +219,15 @@ def test_kernel_schedule_narrows_geometrically_between_its_knots():
     assert k.width(10_000) == pytest.approx(0.0025)
 
 
+def test_exploration_std_is_capped_by_its_schedule(tmp_path):
+    cfg = _tiny_toy_config(iterations=1)
+    cfg.policy.init_log_std = 0.0  # std 1
+    cfg.action_std_cap = ((0, 0.5), (10**9, 0.5))
+    trainer = Trainer(cfg, tmp_path / "toy.safetensors", envs=ToyTracking(n=16), log=lambda *_: None)
+    trainer._curriculum()
+    assert torch.exp(trainer.model.log_std).max().item() == pytest.approx(0.5)
+
+
 def test_ctrl_c_finishes_the_iteration_saves_and_resumes_there(tmp_path):
     import json
     import os
