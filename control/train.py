@@ -330,7 +330,7 @@ def plot_training_log(log_path: Path, out: Path) -> Path | None:
     if not rows:
         return None
     s = np.array([r["samples"] for r in rows]) / 1e6
-    fig, ax = plt.subplots(1, 3, figsize=(14, 3.6))
+    fig, ax = plt.subplots(1, 4, figsize=(18, 3.6))
     ax[0].plot(s, [r["reward_mean"] for r in rows])
     ax[0].set_title("mean step reward")
     ax[1].plot(s, [r["fall_frac"] for r in rows])
@@ -338,6 +338,13 @@ def plot_training_log(log_path: Path, out: Path) -> Path | None:
     ax[1].set_ylim(0, 1)
     ax[2].plot(s, [r["samples_per_s"] for r in rows])
     ax[2].set_title("samples / s")
+    # The curriculum: kernel widths (rad^2) and the exploration std, log scale.
+    for key in ("arm_sigma", "leg_sigma", "action_std"):
+        if any(key in r for r in rows):
+            ax[3].plot(s, [r.get(key, np.nan) for r in rows], label=key)
+    ax[3].set_yscale("log")
+    ax[3].set_title("curriculum")
+    ax[3].legend(fontsize=8)
     for a in ax:
         a.set_xlabel("samples (M)")
         a.grid(alpha=0.3)
