@@ -210,7 +210,7 @@ class TrackingEnvs:
     def __init__(self, clips: list[Clip], num_envs: int = 256, seed: int = 0, nthread: int = 2,
                  randomization: Randomization | None = None, reward: RewardConfig | None = None,
                  episode_s: float = 10.0, gain_set: GainSet = GainSet.ANY2TRACK,
-                 model_pool: int = 32):  # fmt: skip
+                 model_pool: int = 32, alpha: np.ndarray | None = None):  # fmt: skip
         self.rng = np.random.default_rng(seed)
         self.B = num_envs
         self.rand = randomization if randomization is not None else Randomization()
@@ -228,7 +228,7 @@ class TrackingEnvs:
         self.id = WholeBodyID(self.nominal, BaselineConfig())
         g = gains(gain_set)
         self.kp, self.kd = g.kp, g.kd
-        self.alpha = action_scale(gain_set)
+        self.alpha = action_scale(gain_set) if alpha is None else np.asarray(alpha, float)
         self.limits = self.index.joint_limits
         self.episode_steps = int(round(episode_s / self.control_dt))
         self.state_spec = mujoco.mjtState.mjSTATE_FULLPHYSICS

@@ -36,7 +36,7 @@ from torch import nn
 from control.baseline import BaselineController, ReferenceFrame
 from control.checkpoint_io import load_tensors, save_tensors
 from control.errors import UserError
-from control.joints import NUM_JOINTS, GainSet, gains, home_pose
+from control.joints import ARM_JOINTS, NUM_JOINTS, GainSet, gains, home_pose
 from control.rollout import FUTURE_OFFSETS  # reference frames ahead the policy sees
 from control.sim import G1Sim
 from gesture.motion import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
@@ -50,10 +50,23 @@ class TrackerError(UserError):
     """A tracker checkpoint that is missing or does not fit."""
 
 
-def action_scale(gain_set: GainSet = GainSet.ANY2TRACK) -> np.ndarray:
-    """alpha (29,): rad of servo-target offset at tanh(a) = 1."""
+# Checkpoints written before the arm cap existed (session 3 and earlier) used this one.
+LEGACY_ARM_ALPHA_MAX = 0.3
+
+
+def action_scale(gain_set: GainSet = GainSet.ANY2TRACK, arm_max: float = 0.1) -> np.ndarray:
+    """alpha (29,): rad of servo-target offset at tanh(a) = 1: a quarter of each joint's
+    effort limit over its kp, within 0.05-0.3 rad, and at most `arm_max` on the arms.
+
+    The arm cap: the arms need little residual (the baseline tracks them to 0.017 rad), and
+    with 0.3 rad on the shoulder yaws and wrist rolls the session-3 policy held them 0.05-0.08
+    rad off the reference for no gain in balance.
+    """
     g = gains(gain_set)
-    return np.clip(0.25 * g.effort_limit / g.kp, 0.05, 0.3)
+    alpha = np.clip(0.25 * g.effort_limit / g.kp, 0.05, 0.3)
+    arms = list(ARM_JOINTS)
+    alpha[arms] = np.minimum(alpha[arms], arm_max)
+    return alpha
 
 
 @dataclass
@@ -113,6 +126,10 @@ class PolicyConfig:
     obs_dim: int = OBS_DIM
     action_dim: int = NUM_JOINTS
     gain_set: str = GainSet.ANY2TRACK.value
+    arm_alpha_max: float = 0.1  # rad: the arms' residual range (see action_scale)
+
+    def alpha(self) -> np.ndarray:
+        return action_scale(GainSet(self.gain_set), self.arm_alpha_max)
 
 
 def _mlp(sizes: list[int], zero_last: bool = False) -> nn.Sequential:
@@ -189,7 +206,7 @@ def load_checkpoint(path: str | Path) -> tuple[ActorCritic, dict]:
     """Rebuild the ActorCritic from a safetensors checkpoint (no pickle involved)."""
     tensors, meta = load_tensors(path, TrackerError, "tracker",
                                  "train one with `g1talk train tracker` or pass --checkpoint")  # fmt: skip
-    cfg = meta.get("policy_config", {})
+    cfg = {"arm_alpha_max": LEGACY_ARM_ALPHA_MAX, **meta.get("policy_config", {})}
     cfg = PolicyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()})
     model = ActorCritic(cfg)
     try:
@@ -243,7 +260,7 @@ class TrackerController:
             model, _ = load_checkpoint(checkpoint or DEFAULT_CHECKPOINT)
         self.model = model
         self._actor = NumpyActor(model)
-        self.alpha = action_scale(GainSet(model.config.gain_set))
+        self.alpha = model.config.alpha()
         self.state = TrackerState()
         self._ref_data = None
         torch.set_num_threads(1)  # one robot: threading costs more than it saves

@@ -97,7 +97,7 @@ class Trainer:
             clips = clips if clips is not None else training_clips(config.n_random_clips)
             envs = TrackingEnvs(clips, num_envs=config.num_envs, seed=config.seed,
                                 nthread=config.threads, randomization=randomization,
-                                reward=RewardConfig())  # fmt: skip
+                                reward=RewardConfig(), alpha=config.policy.alpha())  # fmt: skip
         self.envs = envs
         self.model = ActorCritic(config.policy)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=config.lr)

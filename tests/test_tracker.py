@@ -46,6 +46,22 @@ def test_observation_and_action_follow_joint_order():
     assert ctl.action(frame).shape == (len(G1_JOINTS),)
     alpha = action_scale()
     assert alpha.shape == (29,) and np.all(alpha > 0) and np.all(alpha <= 0.3)
+    assert alpha[JOINT_INDEX["left_wrist_roll"]] == pytest.approx(0.1)  # the arm cap
+    assert alpha[JOINT_INDEX["left_ankle_roll"]] == pytest.approx(0.3)
+
+
+def test_checkpoints_without_an_arm_cap_load_with_the_legacy_one(tmp_path):
+    from dataclasses import asdict
+
+    from control.checkpoint_io import save_tensors
+    from control.tracker import LEGACY_ARM_ALPHA_MAX, PolicyConfig, load_checkpoint, save_checkpoint
+
+    path = save_checkpoint(ActorCritic(), tmp_path / "p.safetensors")
+    assert load_checkpoint(path)[0].config.arm_alpha_max == pytest.approx(0.1)
+    old = asdict(PolicyConfig())
+    del old["arm_alpha_max"]
+    save_tensors(ActorCritic().state_dict(), path, {"policy_config": old})
+    assert load_checkpoint(path)[0].config.arm_alpha_max == LEGACY_ARM_ALPHA_MAX
 
 
 def test_zero_policy_output_is_exactly_the_baseline():
