@@ -308,8 +308,8 @@ def test_retrieve_command_prints_the_shortlist_and_choice(retriever):
 
     from agent.commands import retrieval as cmd
 
-    app, bench = typer.Typer(), typer.Typer()
-    cmd.register(app, bench)
+    app, bench, train = typer.Typer(), typer.Typer(), typer.Typer()
+    cmd.register(app, bench, train)
     app.add_typer(bench, name="bench")
     res = CliRunner().invoke(app, ["retrieve", "Thank you so much, you are very kind."])
     assert res.exit_code == 0, res.output

@@ -214,8 +214,8 @@ def test_speak_and_features_commands(voice: T.TTS, tmp_path: Path) -> None:
 
     from agent.commands import speech
 
-    app, bench = typer.Typer(), typer.Typer()
-    speech.register(app, bench)
+    app, bench, train = typer.Typer(), typer.Typer(), typer.Typer()
+    speech.register(app, bench, train)
     app.add_typer(bench, name="bench")
     wav = tmp_path / "hi.wav"
     runner = CliRunner()
