@@ -97,7 +97,7 @@ def main() -> None:
     os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
     limit_malloc_arenas()
     try:
-        app(standalone_mode=False)
+        code = app(standalone_mode=False)
     except UserError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)
@@ -114,6 +114,13 @@ def main() -> None:
             typer.echo(f"error: {exc.format_message()}", err=True)
             sys.exit(2)
         raise
+    # Outside standalone mode typer returns a command's exit code instead of raising it, and
+    # turns Ctrl-C into exit code 130 on the way.
+    if code == 130:
+        typer.echo("interrupted", err=True)
+        sys.exit(2)
+    if isinstance(code, int) and code:
+        sys.exit(code)
 
 
 def _is_usage_error(exc: Exception) -> bool:
