@@ -66,12 +66,6 @@ def _register_commands() -> None:
 _register_commands()
 
 
-def fail(message: str) -> typer.Exit:
-    """Print one clear error line to stderr and return the Exit(2) to raise."""
-    typer.echo(f"error: {message}", err=True)
-    return typer.Exit(2)
-
-
 def limit_malloc_arenas(arenas: int = 2) -> None:
     """Cap glibc's malloc arenas before any thread starts (no-op elsewhere).
 
@@ -96,16 +90,15 @@ def main() -> None:
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
     limit_malloc_arenas()
+    # Outside standalone mode typer returns a command's exit code (typer.Exit included)
+    # instead of raising it, and turns Ctrl-C into exit code 130 on the way.
     try:
         code = app(standalone_mode=False)
     except UserError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)
-    except KeyboardInterrupt:
-        typer.echo("interrupted", err=True)
-        sys.exit(2)
-    except typer.Exit as exc:
-        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:  # before typer's own handling took over
+        code = 130
     except typer.Abort:
         typer.echo("aborted", err=True)
         sys.exit(2)
@@ -114,8 +107,6 @@ def main() -> None:
             typer.echo(f"error: {exc.format_message()}", err=True)
             sys.exit(2)
         raise
-    # Outside standalone mode typer returns a command's exit code instead of raising it, and
-    # turns Ctrl-C into exit code 130 on the way.
     if code == 130:
         typer.echo("interrupted", err=True)
         sys.exit(2)

@@ -50,11 +50,13 @@ class TrackerError(UserError):
     """A tracker checkpoint that is missing or does not fit."""
 
 
+ARM_ALPHA_MAX = 0.1  # rad: the arms' residual range (see action_scale)
 # Checkpoints written before the arm cap existed (session 3 and earlier) used this one.
 LEGACY_ARM_ALPHA_MAX = 0.3
 
 
-def action_scale(gain_set: GainSet = GainSet.ANY2TRACK, arm_max: float = 0.1) -> np.ndarray:
+def action_scale(gain_set: GainSet = GainSet.ANY2TRACK,
+                 arm_max: float = ARM_ALPHA_MAX) -> np.ndarray:  # fmt: skip
     """alpha (29,): rad of servo-target offset at tanh(a) = 1: a quarter of each joint's
     effort limit over its kp, within 0.05-0.3 rad, and at most `arm_max` on the arms.
 
@@ -126,7 +128,7 @@ class PolicyConfig:
     obs_dim: int = OBS_DIM
     action_dim: int = NUM_JOINTS
     gain_set: str = GainSet.ANY2TRACK.value
-    arm_alpha_max: float = 0.1  # rad: the arms' residual range (see action_scale)
+    arm_alpha_max: float = ARM_ALPHA_MAX
 
     def alpha(self) -> np.ndarray:
         return action_scale(GainSet(self.gain_set), self.arm_alpha_max)
