@@ -32,6 +32,24 @@ LEFT_ARM_JOINTS = tuple(range(15, 22))
 RIGHT_ARM_JOINTS = tuple(range(22, 29))
 
 
+def _mirror_map() -> tuple[tuple[int, ...], tuple[float, ...]]:
+    """Which joint each joint becomes in the robot's left-right mirror, and with which sign.
+
+    Mirroring in the sagittal (x-z) plane swaps left and right and reverses every rotation
+    about x or z: rolls and yaws change sign, pitches and knees/elbows keep it.
+    """
+    index, sign = [], []
+    for name in G1_JOINTS:
+        side, _, part = name.partition("_")
+        other = {"left": "right", "right": "left"}.get(side)
+        index.append(JOINT_INDEX[f"{other}_{part}"] if other else JOINT_INDEX[name])
+        sign.append(-1.0 if name.endswith(("_roll", "_yaw")) else 1.0)
+    return tuple(index), tuple(sign)
+
+
+MIRROR_INDEX, MIRROR_SIGN = _mirror_map()
+
+
 def joint_ids(*names: str) -> list[int]:
     """Indices into G1_JOINTS; raises with the valid names when one is unknown."""
     unknown = [n for n in names if n not in JOINT_INDEX]

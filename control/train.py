@@ -66,17 +66,23 @@ class TrainConfig:
     # not recover its balance. At 14.5 M samples the policy's joint RMSE was still twice the
     # baseline's (legs 0.063 vs 0.034 rad, a third of it a constant offset; arms 0.034 vs
     # 0.017), so a second stage narrows the leg kernel, which it leans on for balance, and
-    # the arm kernel further.
+    # the arm kernel further. At 26.9 M the widths still did not tell 0.02 rad from 0.05 rad
+    # apart (legs at 0.026 rad mean error scored exp(-0.0007 / 0.01) = 0.93 of the best), so a
+    # third stage narrows all three to about the error the baseline reaches.
     sharpening: tuple[KernelSchedule, ...] = (
         KernelSchedule("arm_sigma", ((3_000_000, 0.3), (12_000_000, 0.02), (15_000_000, 0.02),
-                                     (24_000_000, 0.005))),  # fmt: skip
-        KernelSchedule("waist_sigma", ((3_000_000, 0.03), (12_000_000, 0.003))),
-        KernelSchedule("leg_sigma", ((15_000_000, 0.05), (24_000_000, 0.01))),
+                                     (24_000_000, 0.005), (27_000_000, 0.005),
+                                     (36_000_000, 0.001))),  # fmt: skip
+        KernelSchedule("waist_sigma", ((3_000_000, 0.03), (12_000_000, 0.003),
+                                       (27_000_000, 0.003), (36_000_000, 0.001))),  # fmt: skip
+        KernelSchedule("leg_sigma", ((15_000_000, 0.05), (24_000_000, 0.01), (27_000_000, 0.01),
+                                     (36_000_000, 0.002))),  # fmt: skip
     )
     # A ceiling on the policy's exploration std (on tanh's input), lowered with the second
     # sharpening stage: at std 0.3 the servo targets jittered by up to 0.1 rad, five times the
     # precision the sharp kernels ask for, and the learned std did not come down by itself.
-    action_std_cap: tuple[tuple[int, float], ...] = ((15_000_000, 0.35), (24_000_000, 0.1))
+    action_std_cap: tuple[tuple[int, float], ...] = ((15_000_000, 0.35), (24_000_000, 0.1),
+                                                     (27_000_000, 0.1), (36_000_000, 0.05))
     checkpoint_minutes: float = 5.0
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 

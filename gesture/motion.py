@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from control.errors import UserError
-from control.joints import G1_JOINTS, NUM_JOINTS
+from control.joints import G1_JOINTS, MIRROR_INDEX, MIRROR_SIGN, NUM_JOINTS
 
 REFERENCE_FPS = 50.0
 
@@ -250,6 +250,13 @@ class G1Motion:
             self.fps, self.root_pos.copy(), self.root_quat.copy(), self.joint_pos.copy(),
             self.source,
         )  # fmt: skip
+
+    def mirrored(self) -> G1Motion:
+        """The same motion with left and right swapped (reflected in the x-z plane)."""
+        pos = self.root_pos * [1.0, -1.0, 1.0]
+        quat = self.root_quat * [1.0, -1.0, 1.0, -1.0]  # rotation axes reflect: x, z flip
+        joints = self.joint_pos[:, list(MIRROR_INDEX)] * np.asarray(MIRROR_SIGN)
+        return G1Motion(self.fps, pos, quat, joints, f"{self.source} (mirrored)")
 
     # -- files
     def save(self, path: str | Path) -> Path:

@@ -35,6 +35,7 @@ class RVQTrainConfig:
     w_acc: float = 1.0
     seed: int = 0
     checkpoint_minutes: float = 5.0
+    mirror: bool = True  # half the windows left-right mirrored
 
 
 def motion_sources(g1_moves: Path | None, held_out: bool) -> list[G1Motion]:
@@ -56,28 +57,63 @@ def data_hash(motions: list[G1Motion]) -> str:
 
 
 class WindowSampler:
-    def __init__(self, motions: list[G1Motion], window: int, normalizer: Normalizer, seed: int):
+    """Random training windows; `weights` scales how often each motion's frames are drawn.
+
+    With `mirror`, half the windows come from the left-right mirror of their motion, so the
+    tokenizer sees both-handed versions of every gesture and dance move.
+    """
+
+    def __init__(self, motions: list[G1Motion], window: int, normalizer: Normalizer, seed: int,
+                 weights: list[float] | None = None, mirror: bool = False):  # fmt: skip
         self.window = window
+        self.mirror = mirror
         self.rng = np.random.default_rng(seed)
-        feats = [motion_features(m) for m in motions if m.num_frames >= window]
-        if not feats:
+        weights = [1.0] * len(motions) if weights is None else list(weights)
+        if len(weights) != len(motions):
+            raise ValueError(f"{len(weights)} weights for {len(motions)} motions")
+        kept = [(m, w) for m, w in zip(motions, weights) if m.num_frames >= window]
+        if not kept:
             raise ValueError(f"no training motion is at least {window} frames long")
-        self.feats = [{p: normalizer.norm(p, f[p]) for p in PARTS} for f in feats]
-        lengths = np.array([len(f["body"]) for f in self.feats], float)
-        self.p = lengths / lengths.sum()
+
+        def normed(m: G1Motion) -> dict[str, np.ndarray]:
+            f = motion_features(m)
+            return {p: normalizer.norm(p, f[p]) for p in PARTS}
+
+        self.feats = [normed(m) for m, _ in kept]
+        self.mirrored = [normed(m.mirrored()) for m, _ in kept] if mirror else []
+        mass = np.array([len(f["body"]) * w for f, (_, w) in zip(self.feats, kept)], float)
+        self.p = mass / mass.sum()
 
     def batch(self, n: int) -> dict[str, torch.Tensor]:
         out = {p: [] for p in PARTS}
         for k in self.rng.choice(len(self.feats), size=n, p=self.p):
-            f = self.feats[k]
+            flip = self.mirror and self.rng.random() < 0.5
+            f = self.mirrored[k] if flip else self.feats[k]
             s = self.rng.integers(0, len(f["body"]) - self.window + 1)
             for p in PARTS:
                 out[p].append(f[p][s : s + self.window].T)
         return {p: torch.from_numpy(np.stack(v).astype(np.float32)) for p, v in out.items()}
 
 
-def fit_normalizer(motions: list[G1Motion]) -> Normalizer:
+def share_weights(groups: list[tuple[list[G1Motion], float]]) -> tuple[list[G1Motion], list[float]]:
+    """Flatten groups of motions so each group gets its share of the training windows.
+
+    Within a group, motions are drawn in proportion to their length; a group's share is
+    renormalized over the groups that have any motion.
+    """
+    used = [(ms, share) for ms, share in groups if ms]
+    total_share = sum(share for _, share in used)
+    motions, weights = [], []
+    for ms, share in used:
+        frames = sum(m.num_frames for m in ms)
+        motions += ms
+        weights += [share / total_share / frames] * len(ms)
+    return motions, weights
+
+
+def fit_normalizer(motions: list[G1Motion], mirror: bool = False) -> Normalizer:
     feats = [motion_features(m) for m in motions]
+    feats += [motion_features(m.mirrored()) for m in motions] if mirror else []
     norm = Normalizer()
     for p in PARTS:
         x = np.concatenate([f[p] for f in feats])
@@ -87,9 +123,9 @@ def fit_normalizer(motions: list[G1Motion]) -> Normalizer:
 
 
 def train_rvq(motions: list[G1Motion], out: Path, cfg: RVQTrainConfig = RVQTrainConfig(),
-              model_cfg: RVQConfig = RVQConfig(), progress=None, sources: str = ""
-              ) -> MotionTokenizer:  # fmt: skip
-    """Train (or resume) a tokenizer on `motions`; returns the trained model."""
+              model_cfg: RVQConfig = RVQConfig(), progress=None, sources: str = "",
+              weights: list[float] | None = None) -> MotionTokenizer:  # fmt: skip
+    """Train (or resume) a tokenizer on `motions` (drawn by `weights`); returns the model."""
     torch.manual_seed(cfg.seed)
     out = Path(out)
     log_path = out.with_suffix(".log.jsonl")
@@ -100,11 +136,12 @@ def train_rvq(motions: list[G1Motion], out: Path, cfg: RVQTrainConfig = RVQTrain
         model.train()
         step = int(meta.get("step", 0))
     else:
-        model = MotionTokenizer(model_cfg, fit_normalizer(motions))
+        model = MotionTokenizer(model_cfg, fit_normalizer(motions, cfg.mirror))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-4)
     if state_path.is_file() and step:
         opt.load_state_dict(torch.load(state_path, weights_only=True)["optimizer"])
-    sampler = WindowSampler(motions, cfg.window, model.normalizer, cfg.seed + step)
+    sampler = WindowSampler(motions, cfg.window, model.normalizer, cfg.seed + step, weights,
+                            cfg.mirror)
     dhash = data_hash(motions)
     last_save = time.time()
     out.parent.mkdir(parents=True, exist_ok=True)

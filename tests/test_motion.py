@@ -77,3 +77,22 @@ def test_not_an_npz(tmp_path):
     path.write_text("hello")
     with pytest.raises(MotionError, match="not a readable"):
         G1Motion.load(path)
+
+
+def test_mirror_swaps_sides_and_reflects_the_root():
+    from control.clips import random_gesture
+    from control.joints import JOINT_INDEX as J
+
+    m = random_gesture(3, seconds=2.0)
+    m.root_pos[:, 1] += 0.3
+    mm = m.mirrored()
+    assert np.allclose(mm.joint_pos[:, J["right_shoulder_pitch"]],
+                       m.joint_pos[:, J["left_shoulder_pitch"]])
+    assert np.allclose(mm.joint_pos[:, J["right_shoulder_roll"]],
+                       -m.joint_pos[:, J["left_shoulder_roll"]])
+    assert np.allclose(mm.joint_pos[:, J["waist_yaw"]], -m.joint_pos[:, J["waist_yaw"]])
+    assert np.allclose(mm.root_pos[:, 1], -m.root_pos[:, 1])
+    assert mm.mirrored().allclose(m)
+    # A yaw to the left becomes the same yaw to the right.
+    turn = G1Motion(50, np.zeros((1, 3)), [[np.cos(0.2), 0, 0, np.sin(0.2)]], np.zeros((1, 29)))
+    assert np.allclose(turn.mirrored().root_quat, [[np.cos(0.2), 0, 0, -np.sin(0.2)]])

@@ -11,7 +11,14 @@ from gesture.rvq import (
     features_to_motion,
     motion_features,
 )
-from gesture.train_rvq import RVQTrainConfig, evaluate, fit_normalizer, train_rvq
+from gesture.train_rvq import (
+    RVQTrainConfig,
+    WindowSampler,
+    evaluate,
+    fit_normalizer,
+    share_weights,
+    train_rvq,
+)
 
 TINY = RVQConfig(width=32, code_dim=16, levels=4, codes=32, res_blocks=1)
 
@@ -30,11 +37,11 @@ def test_features_round_trip_the_motion(clips):
     assert np.allclose(back.root_pos, m.root_pos, atol=1e-4)
 
 
-@pytest.mark.parametrize("frames", [1, 7, 37, 130, 1203])
+@pytest.mark.parametrize("frames", [1, 7, 37, 130, 1203, 4501])
 def test_encode_decode_keeps_shapes_for_any_length(clips, frames):
     torch.manual_seed(0)
     model = MotionTokenizer(TINY, fit_normalizer(clips))
-    long = random_gesture(9, seconds=25.0)
+    long = random_gesture(9, seconds=95.0)
     m = long.slice(0, frames)
     codes = model.encode(m)
     for part in ("body", "arms"):
@@ -47,7 +54,7 @@ def test_encode_decode_keeps_shapes_for_any_length(clips, frames):
 def test_tiny_model_overfits_one_clip_and_levels_refine_it(tmp_path, clips):
     torch.manual_seed(0)
     one = [clips[1]]
-    cfg = RVQTrainConfig(steps=150, batch=8, window=64, lr=3e-3)
+    cfg = RVQTrainConfig(steps=150, batch=8, window=64, lr=3e-3, mirror=False)
     model = train_rvq(one, tmp_path / "tiny.safetensors", cfg, model_cfg=TINY)
     log = (tmp_path / "tiny.log.jsonl").read_text().splitlines()
     import json
@@ -99,3 +106,42 @@ def test_ctrl_c_saves_the_step_it_stopped_at(tmp_path, clips):
     with pytest.raises(KeyboardInterrupt):
         train_rvq(clips, out, cfg, model_cfg=TINY, progress=press_ctrl_c)
     assert MotionTokenizer.load(out)[1]["step"] == 3
+
+
+def test_share_weights_give_each_group_its_share_of_windows(clips):
+    long = random_gesture(5, seconds=12.0)
+    motions, weights = share_weights([([long], 0.25), (clips, 0.75), ([], 0.5)])
+    assert len(motions) == 1 + len(clips)
+    mass = np.array([m.num_frames * w for m, w in zip(motions, weights)])
+    assert mass[0] == pytest.approx(0.25) and mass[1:].sum() == pytest.approx(0.75)
+
+
+def test_sampler_draws_by_weight_and_mirrors(clips):
+    norm = fit_normalizer(clips, mirror=True)
+    weights = [1.0, 0.0, 0.0]
+    plain = WindowSampler(clips, 32, norm, seed=0, weights=weights, mirror=False)
+    assert set(plain.rng.choice(3, size=50, p=plain.p)) == {0}
+    flips = WindowSampler(clips, 32, norm, seed=0, weights=weights, mirror=True)
+    mirrored = motion_features(clips[0].mirrored())["arms"]
+    target = norm.norm("arms", mirrored).T
+    batch = flips.batch(40)["arms"].numpy()
+    # Some windows are slices of the mirrored clip's features.
+    found = any(np.allclose(w, target[:, s : s + 32], atol=1e-5)
+                for w in batch for s in range(target.shape[1] - 31))
+    assert found and batch.shape == (40, 14, 32)
+
+
+def test_chunk_seams_do_not_change_the_output(clips):
+    """The overlap covers the receptive field: chunked and whole-motion coding agree."""
+    torch.manual_seed(0)
+    model = MotionTokenizer(TINY, fit_normalizer(clips)).eval()
+    m = random_gesture(4, seconds=30.0)
+    model.cfg.chunk = 100_000
+    whole = model.encode(m)
+    whole_motion = model.decode(whole, frames=m.num_frames)
+    model.cfg.chunk = 256
+    chunked = model.encode(m)
+    for part in ("body", "arms"):
+        assert np.mean(chunked[part] == whole[part]) > 0.99
+    same_codes = model.decode(whole, frames=m.num_frames)
+    assert np.allclose(same_codes.joint_pos, whole_motion.joint_pos, atol=1e-4)

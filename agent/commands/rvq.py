@@ -59,39 +59,51 @@ def train_rvq_cmd(
     motions: list[Path] = typer.Option([], "--motions", help="More .npz/.csv clips or dirs."),
     g1_moves: Path | None = typer.Option(None, help="G1 Moves dir (default: ../shared, if there)."),
     library: bool = typer.Option(True, help="Include the built-in gesture library clips."),
-    steps: int = typer.Option(4000),
+    steps: int = typer.Option(12000),
     batch: int = typer.Option(32),
     threads: int = typer.Option(2),
-    width: int = typer.Option(128, help="Channels of the convolutions (speed goes as 1/width^2)."),
+    width: int | None = typer.Option(None, help="Channels of the convolutions (speed goes as "
+                                     "1/width^2; default: RVQConfig's)."),
+    code_dim: int | None = typer.Option(None, help="Dimension of each code."),
+    levels: int | None = typer.Option(None, help="Residual quantizer levels."),
+    real_share: float = typer.Option(0.5, help="Share of training windows drawn from real "
+                                     "mocap (G1 Moves and --motions); the rest from the corpus "
+                                     "and the library, by length."),
+    mirror: bool = typer.Option(True, help="Mirror half the windows left-right."),
 ) -> None:
     """Train the RVQ-VAE (resumable; checkpoint, log and loss plot next to OUT)."""
     import torch
 
     from control.clips import g1_moves_dir
     from gesture.rvq import RVQConfig
-    from gesture.train_rvq import RVQTrainConfig, motion_sources, train_rvq
+    from gesture.train_rvq import RVQTrainConfig, motion_sources, share_weights, train_rvq
 
+    if not 0.0 <= real_share <= 1.0:
+        raise UserError(f"--real-share must be in [0, 1], got {real_share}")
     torch.set_num_threads(threads)
-    clips, sources = [], []
+    real, scripted, sources = [], [], []
     if data is not None:
-        clips += corpus_motions(data, "train")
+        scripted += corpus_motions(data, "train")
         sources.append(f"corpus {data}")
     root = g1_moves or g1_moves_dir()
     moves = motion_sources(root, held_out=False) if root else []
     if moves:
-        clips += moves
+        real += moves
         sources.append("G1 Moves (CC BY 4.0, converted; every fifth file held out)")
     if library:
-        clips += _library_motions()
+        scripted += _library_motions()
         sources.append("built-in gesture library")
     if motions:
-        clips += load_motions(motions)
+        real += load_motions(motions)
         sources.append("user clips")
-    if not clips:
+    if not real and not scripted:
         raise UserError("no training motion: pass --data, --motions or --g1-moves")
+    clips, weights = share_weights([(real, real_share), (scripted, 1.0 - real_share)])
     minutes = sum(m.duration for m in clips) / 60
     console.print(f"training on {len(clips)} clips, {minutes:.1f} min: {'; '.join(sources)}")
-    cfg = RVQTrainConfig(steps=steps, batch=batch)
+    cfg = RVQTrainConfig(steps=steps, batch=batch, mirror=mirror)
+    given = {"width": width, "code_dim": code_dim, "levels": levels}
+    model_cfg = RVQConfig(**{k: v for k, v in given.items() if v is not None})
     with Progress(TextColumn("[bold]RVQ-VAE"), BarColumn(), TextColumn("step {task.completed}"
                   "/{task.total}"), TextColumn("{task.fields[info]}"), TimeRemainingColumn(),
                   console=console) as bar:  # fmt: skip
@@ -101,8 +113,8 @@ def train_rvq_cmd(
             bar.update(task, completed=rec["step"],
                        info=f"loss {rec['loss']:.4f} ppl0 {rec['arms_perplexity0']:.0f}")  # fmt: skip
 
-        train_rvq(clips, out, cfg, RVQConfig(width=width), progress=progress,
-                  sources="; ".join(sources))  # fmt: skip
+        train_rvq(clips, out, cfg, model_cfg, progress=progress, sources="; ".join(sources),
+                  weights=weights)  # fmt: skip
     console.print(f"done: {out}")
 
 
