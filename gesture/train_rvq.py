@@ -231,14 +231,19 @@ def evaluate(model: MotionTokenizer, motions: list[G1Motion]) -> dict:
     frames = 0
     counts = {p: np.zeros((model.cfg.levels, model.cfg.codes)) for p in PARTS}
     t_motion, t_wall = 0.0, 0.0
-    for m in motions:
+    per_clip: dict[str, float] = {}
+    for k, m in enumerate(motions):
         t0 = time.perf_counter()
         codes = model.encode(m)
         rec = model.decode(codes, frames=m.num_frames, start_pos=m.root_pos[0],
                            start_quat=m.root_quat[0])  # fmt: skip
         t_wall += time.perf_counter() - t0
         t_motion += m.duration
-        sq += ((rec.joint_pos - m.joint_pos) ** 2).sum(0)
+        clip_sq = ((rec.joint_pos - m.joint_pos) ** 2).sum(0)
+        sq += clip_sq
+        name = Path(m.source).stem if m.source else f"clip {k}"
+        name = f"{name} ({k})" if name in per_clip else name
+        per_clip[name] = round(float(np.sqrt(clip_sq / m.num_frames).mean()), 5)
         root_sq += float(((rec.root_pos[:, 2] - m.root_pos[:, 2]) ** 2).sum())
         frames += m.num_frames
         for p in PARTS:
@@ -261,6 +266,7 @@ def evaluate(model: MotionTokenizer, motions: list[G1Motion]) -> dict:
         "clips": len(motions),
         "rmse_mean": round(float(rmse.mean()), 5),
         "rmse_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, rmse)},
+        "rmse_per_clip": per_clip,  # the same mean over joints, clip by clip
         "root_height_rmse": round(float(np.sqrt(root_sq / frames)), 5),
         "perplexity_per_level": [round(x, 1) for x in ppl],
         "perplexity_per_part": {p: [round(x, 1) for x in ppl_part[p]] for p in PARTS},

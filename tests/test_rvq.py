@@ -69,7 +69,9 @@ def test_tiny_model_overfits_one_clip_and_levels_refine_it(tmp_path, clips):
     assert all(b <= a + 1e-4 for a, b in zip(errs, errs[1:])), errs
     metrics = evaluate(model, one)
     assert set(metrics) >= {"rmse_mean", "rmse_per_joint", "perplexity_per_level",
-                            "dead_codes_pct", "rtf", "root_height_rmse"}
+                            "dead_codes_pct", "rtf", "root_height_rmse", "rmse_per_clip"}
+    # One clip: its own figure is the mean figure.
+    assert list(metrics["rmse_per_clip"].values()) == [pytest.approx(metrics["rmse_mean"], abs=1e-5)]
 
 
 def test_checkpoint_loads_weights_only_and_identically(tmp_path, clips):
@@ -145,3 +147,16 @@ def test_chunk_seams_do_not_change_the_output(clips):
         assert np.mean(chunked[part] == whole[part]) > 0.99
     same_codes = model.decode(whole, frames=m.num_frames)
     assert np.allclose(same_codes.joint_pos, whole_motion.joint_pos, atol=1e-4)
+
+
+def test_train_rvq_rejects_a_share_outside_zero_to_one(monkeypatch, capsys, tmp_path):
+    import sys
+
+    from agent import cli
+
+    monkeypatch.setattr(sys, "argv", ["g1talk", "train", "rvq", "--real-share", "1.5",
+                                      "-o", str(tmp_path / "r.safetensors")])  # fmt: skip
+    with pytest.raises(SystemExit) as exc:
+        cli.main()
+    assert exc.value.code == 2 and "--real-share" in capsys.readouterr().err
+    assert not (tmp_path / "r.safetensors").exists()

@@ -59,7 +59,7 @@ def train_rvq_cmd(
     motions: list[Path] = typer.Option([], "--motions", help="More .npz/.csv clips or dirs."),
     g1_moves: Path | None = typer.Option(None, help="G1 Moves dir (default: ../shared, if there)."),
     library: bool = typer.Option(True, help="Include the built-in gesture library clips."),
-    steps: int = typer.Option(12000),
+    steps: int = typer.Option(6000, help="Optimizer steps (12000 gave no better held-out error)."),
     batch: int = typer.Option(32),
     threads: int = typer.Option(2),
     width: int | None = typer.Option(None, help="Channels of the convolutions (speed goes as "
@@ -99,6 +99,7 @@ def train_rvq_cmd(
     if not real and not scripted:
         raise UserError("no training motion: pass --data, --motions or --g1-moves")
     clips, weights = share_weights([(real, real_share), (scripted, 1.0 - real_share)])
+    sources.append(f"real mocap share {real_share:g}" + (", mirrored half" if mirror else ""))
     minutes = sum(m.duration for m in clips) / 60
     console.print(f"training on {len(clips)} clips, {minutes:.1f} min: {'; '.join(sources)}")
     cfg = RVQTrainConfig(steps=steps, batch=batch, mirror=mirror)
@@ -190,7 +191,7 @@ def bench_rvq(
         warnings.simplefilter("ignore")
         metrics = evaluate(model, clips)
     metrics["checkpoint_step"] = meta.get("step")
-    print_metrics(console, metrics, json_out, skip=("rmse_per_joint",))
+    print_metrics(console, metrics, json_out, skip=("rmse_per_joint", "rmse_per_clip"))
 
 
 def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
