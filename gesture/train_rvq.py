@@ -99,9 +99,11 @@ def share_weights(groups: list[tuple[list[G1Motion], float]]) -> tuple[list[G1Mo
     """Flatten groups of motions so each group gets its share of the training windows.
 
     Within a group, motions are drawn in proportion to their length; a group's share is
-    renormalized over the groups that have any motion.
+    renormalized over the groups that have any motion. Groups with share 0 are left out.
     """
-    used = [(ms, share) for ms, share in groups if ms]
+    used = [(ms, share) for ms, share in groups if ms and share > 0]
+    if not used:
+        raise ValueError("no group has both motion and a share above 0")
     total_share = sum(share for _, share in used)
     motions, weights = [], []
     for ms, share in used:

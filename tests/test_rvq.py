@@ -116,6 +116,10 @@ def test_share_weights_give_each_group_its_share_of_windows(clips):
     assert len(motions) == 1 + len(clips)
     mass = np.array([m.num_frames * w for m, w in zip(motions, weights)])
     assert mass[0] == pytest.approx(0.25) and mass[1:].sum() == pytest.approx(0.75)
+    only_real, _ = share_weights([([long], 1.0), (clips, 0.0)])
+    assert only_real == [long]
+    with pytest.raises(ValueError):
+        share_weights([([long], 0.0), ([], 1.0)])
 
 
 def test_sampler_draws_by_weight_and_mirrors(clips):

@@ -98,7 +98,10 @@ def train_rvq_cmd(
         sources.append("user clips")
     if not real and not scripted:
         raise UserError("no training motion: pass --data, --motions or --g1-moves")
-    clips, weights = share_weights([(real, real_share), (scripted, 1.0 - real_share)])
+    try:
+        clips, weights = share_weights([(real, real_share), (scripted, 1.0 - real_share)])
+    except ValueError:
+        raise UserError(f"--real-share {real_share:g} leaves no training motion") from None
     sources.append(f"real mocap share {real_share:g}" + (", mirrored half" if mirror else ""))
     minutes = sum(m.duration for m in clips) / 60
     console.print(f"training on {len(clips)} clips, {minutes:.1f} min: {'; '.join(sources)}")
