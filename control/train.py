@@ -66,9 +66,9 @@ class TrainConfig:
     # not recover its balance. At 14.5 M samples the policy's joint RMSE was still twice the
     # baseline's (legs 0.063 vs 0.034 rad, a third of it a constant offset; arms 0.034 vs
     # 0.017), so a second stage narrows the leg kernel, which it leans on for balance, and
-    # the arm kernel further. At 26.9 M the widths still did not tell 0.02 rad from 0.05 rad
-    # apart (legs at 0.026 rad mean error scored exp(-0.0007 / 0.01) = 0.93 of the best), so a
-    # third stage narrows all three to about the error the baseline reaches.
+    # the arm kernel further. At 26.9 M the leg kernel was still flat around the policy's error
+    # (a 0.026 rad mean leg error scored exp(-0.0007 / 0.01) = 0.93 of the best), so a third
+    # stage narrows all three to about the error the baseline reaches.
     sharpening: tuple[KernelSchedule, ...] = (
         KernelSchedule("arm_sigma", ((3_000_000, 0.3), (12_000_000, 0.02), (15_000_000, 0.02),
                                      (24_000_000, 0.005), (27_000_000, 0.005),

@@ -21,7 +21,7 @@ import torch
 
 from control.graceful import StopOnSignal
 from gesture.motion import REFERENCE_FPS, G1Motion
-from gesture.rvq import PARTS, MotionTokenizer, Normalizer, RVQConfig, motion_features
+from gesture.rvq import PARTS, MotionTokenizer, Normalizer, RVQConfig, RVQError, motion_features
 from gesture.rvq import reconstruction_losses
 
 
@@ -135,6 +135,7 @@ def train_rvq(motions: list[G1Motion], out: Path, cfg: RVQTrainConfig = RVQTrain
     step = 0
     if out.is_file():
         model, meta = MotionTokenizer.load(out)
+        _check_resume(out, meta, cfg, model_cfg)
         model.train()
         step = int(meta.get("step", 0))
     else:
@@ -184,6 +185,22 @@ def train_rvq(motions: list[G1Motion], out: Path, cfg: RVQTrainConfig = RVQTrain
     stop.raise_if_requested()
     model.eval()
     return model
+
+
+_ARCHITECTURE = ("width", "code_dim", "levels", "codes", "res_blocks")
+
+
+def _check_resume(out: Path, meta: dict, cfg: RVQTrainConfig, model_cfg: RVQConfig) -> None:
+    """Resuming must not silently change the network or what the normalizer was fitted on."""
+    saved = meta.get("rvq_config", {})
+    changed = [f"{k} {saved.get(k)} -> {getattr(model_cfg, k)}" for k in _ARCHITECTURE
+               if saved.get(k, getattr(RVQConfig, k)) != getattr(model_cfg, k)]  # fmt: skip
+    was_mirrored = bool(meta.get("train_config", {}).get("mirror", False))
+    if was_mirrored != cfg.mirror:
+        changed.append(f"mirror {was_mirrored} -> {cfg.mirror}")
+    if changed:
+        raise RVQError(f"{out} was trained with other settings ({'; '.join(changed)}); "
+                       "pass those settings to resume it, or another -o to start afresh")  # fmt: skip
 
 
 def _save(model, opt, out, state_path, step, cfg, dhash, sources) -> None:

@@ -93,6 +93,14 @@ def test_mirror_swaps_sides_and_reflects_the_root():
     assert np.allclose(mm.joint_pos[:, J["waist_yaw"]], -m.joint_pos[:, J["waist_yaw"]])
     assert np.allclose(mm.root_pos[:, 1], -m.root_pos[:, 1])
     assert mm.mirrored().allclose(m)
+    # The G1's limits are mirror images: a mirrored motion within them stays within them.
+    from control.joints import MIRROR_INDEX, MIRROR_SIGN
+    from control.robot import joint_limits
+
+    lim = joint_limits()
+    for i, (j, sign) in enumerate(zip(MIRROR_INDEX, MIRROR_SIGN)):
+        expected = lim[j] if sign > 0 else -lim[j][::-1]
+        assert np.allclose(lim[i], expected, atol=1e-4), G1_JOINTS[i]
     # A yaw to the left becomes the same yaw to the right.
     turn = G1Motion(50, np.zeros((1, 3)), [[np.cos(0.2), 0, 0, np.sin(0.2)]], np.zeros((1, 29)))
     assert np.allclose(turn.mirrored().root_quat, [[np.cos(0.2), 0, 0, -np.sin(0.2)]])

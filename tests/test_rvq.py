@@ -138,19 +138,35 @@ def test_sampler_draws_by_weight_and_mirrors(clips):
 
 
 def test_chunk_seams_do_not_change_the_output(clips):
-    """The overlap covers the receptive field: chunked and whole-motion coding agree."""
+    """The overlap covers the receptive field of the default network: chunked and
+    whole-motion coding give the same codes and the same decoded motion."""
+    from dataclasses import replace
+
     torch.manual_seed(0)
-    model = MotionTokenizer(TINY, fit_normalizer(clips)).eval()
     m = random_gesture(4, seconds=30.0)
-    model.cfg.chunk = 100_000
-    whole = model.encode(m)
-    whole_motion = model.decode(whole, frames=m.num_frames)
-    model.cfg.chunk = 256
-    chunked = model.encode(m)
+    whole_model = MotionTokenizer(replace(RVQConfig(), chunk=100_000), fit_normalizer(clips))
+    chunked_model = MotionTokenizer(replace(RVQConfig(), chunk=256), fit_normalizer(clips))
+    chunked_model.load_state_dict(whole_model.state_dict())
+    whole, chunked = whole_model.eval().encode(m), chunked_model.eval().encode(m)
     for part in ("body", "arms"):
-        assert np.mean(chunked[part] == whole[part]) > 0.99
-    same_codes = model.decode(whole, frames=m.num_frames)
-    assert np.allclose(same_codes.joint_pos, whole_motion.joint_pos, atol=1e-4)
+        assert np.array_equal(chunked[part], whole[part])
+    a = whole_model.decode(whole, frames=m.num_frames).joint_pos
+    b = chunked_model.decode(whole, frames=m.num_frames).joint_pos
+    assert np.allclose(a, b, atol=1e-5)
+
+
+def test_resuming_with_other_settings_is_refused(tmp_path, clips):
+    from dataclasses import replace
+
+    out = tmp_path / "r.safetensors"
+    cfg = RVQTrainConfig(steps=2, batch=4, window=64, mirror=False)
+    train_rvq(clips, out, cfg, model_cfg=TINY)
+    with pytest.raises(RVQError, match="mirror False -> True"):
+        train_rvq(clips, out, replace(cfg, steps=4, mirror=True), model_cfg=TINY)
+    with pytest.raises(RVQError, match="width 32 -> 48"):
+        train_rvq(clips, out, replace(cfg, steps=4), model_cfg=replace(TINY, width=48))
+    resumed = train_rvq(clips, out, replace(cfg, steps=4), model_cfg=TINY)
+    assert MotionTokenizer.load(out)[1]["step"] == 4 and resumed.cfg.width == 32
 
 
 def test_train_rvq_rejects_a_share_outside_zero_to_one(monkeypatch, capsys, tmp_path):

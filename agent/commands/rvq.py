@@ -98,14 +98,19 @@ def train_rvq_cmd(
         sources.append("user clips")
     if not real and not scripted:
         raise UserError("no training motion: pass --data, --motions or --g1-moves")
+    cfg = RVQTrainConfig(steps=steps, batch=batch, mirror=mirror)
+    # Windows never come from clips shorter than one, so they must not count in the shares.
+    real = [m for m in real if m.num_frames >= cfg.window]
+    scripted = [m for m in scripted if m.num_frames >= cfg.window]
     try:
         clips, weights = share_weights([(real, real_share), (scripted, 1.0 - real_share)])
     except ValueError:
         raise UserError(f"--real-share {real_share:g} leaves no training motion") from None
-    sources.append(f"real mocap share {real_share:g}" + (", mirrored half" if mirror else ""))
+    real_ids = {id(m) for m in real}
+    share = sum(w * m.num_frames for m, w in zip(clips, weights) if id(m) in real_ids)
+    sources.append(f"real mocap share {share:.2g}" + (", mirrored half" if mirror else ""))
     minutes = sum(m.duration for m in clips) / 60
     console.print(f"training on {len(clips)} clips, {minutes:.1f} min: {'; '.join(sources)}")
-    cfg = RVQTrainConfig(steps=steps, batch=batch, mirror=mirror)
     given = {"width": width, "code_dim": code_dim, "levels": levels}
     model_cfg = RVQConfig(**{k: v for k, v in given.items() if v is not None})
     with Progress(TextColumn("[bold]RVQ-VAE"), BarColumn(), TextColumn("step {task.completed}"
