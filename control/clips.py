@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from control.errors import UserError
-from control.joints import HOME_PELVIS_HEIGHT, LEG_JOINTS, home_pose
+from control.joints import HOME_PELVIS_HEIGHT, LEG_JOINTS, flips_in_mirror, home_pose
 from gesture.keyframes import Keyframe, animate
 from gesture.motion import REFERENCE_FPS, G1Motion
 
@@ -46,7 +46,6 @@ _ARM_RANGES = {
     "wrist_pitch": (-0.8, 0.8),
     "wrist_yaw": (-0.8, 0.8),
 }
-_MIRRORED = ("shoulder_roll", "shoulder_yaw", "wrist_roll", "wrist_yaw")
 _WAIST_RANGES = {"waist_yaw": (-0.4, 0.4), "waist_roll": (-0.12, 0.12), "waist_pitch": (-0.1, 0.3)}
 
 
@@ -139,7 +138,7 @@ def random_gesture(seed: int, seconds: float = 10.0, tempo: float = 1.0) -> G1Mo
                 continue
             for j, (lo, hi) in _ARM_RANGES.items():
                 v = rng.uniform(lo, hi)
-                joints[f"{side}_{j}"] = sign * v if j in _MIRRORED else v
+                joints[f"{side}_{j}"] = sign * v if flips_in_mirror(j) else v
         for j, (lo, hi) in _WAIST_RANGES.items():
             joints[j] = rng.uniform(lo, hi) * rng.uniform(0.0, 1.0)
         frames.append(Keyframe(t, joints))

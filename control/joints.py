@@ -32,18 +32,24 @@ LEFT_ARM_JOINTS = tuple(range(15, 22))
 RIGHT_ARM_JOINTS = tuple(range(22, 29))
 
 
-def _mirror_map() -> tuple[tuple[int, ...], tuple[float, ...]]:
-    """Which joint each joint becomes in the robot's left-right mirror, and with which sign.
+def flips_in_mirror(name: str) -> bool:
+    """Whether a joint's angle changes sign in the robot's left-right mirror.
 
-    Mirroring in the sagittal (x-z) plane swaps left and right and reverses every rotation
-    about x or z: rolls and yaws change sign, pitches and knees/elbows keep it.
+    Mirroring in the sagittal (x-z) plane reverses every rotation about x or z: rolls and
+    yaws flip, pitches and knees/elbows keep their sign. The same rule gives the right arm's
+    angles from the left arm's convention. `name` is a joint name or a part ("wrist_yaw").
     """
+    return name.endswith(("roll", "yaw"))
+
+
+def _mirror_map() -> tuple[tuple[int, ...], tuple[float, ...]]:
+    """Which joint each joint becomes in the mirror (sides swapped), and with which sign."""
     index, sign = [], []
     for name in G1_JOINTS:
         side, _, part = name.partition("_")
         other = {"left": "right", "right": "left"}.get(side)
         index.append(JOINT_INDEX[f"{other}_{part}"] if other else JOINT_INDEX[name])
-        sign.append(-1.0 if name.endswith(("_roll", "_yaw")) else 1.0)
+        sign.append(-1.0 if flips_in_mirror(name) else 1.0)
     return tuple(index), tuple(sign)
 
 

@@ -21,7 +21,15 @@ import mujoco
 import numpy as np
 from scipy.optimize import least_squares
 
-from control.joints import HOME_PELVIS_HEIGHT, JOINT_INDEX, home_pose
+from control.joints import (
+    G1_JOINTS,
+    HOME_PELVIS_HEIGHT,
+    JOINT_INDEX,
+    MIRROR_INDEX,
+    MIRROR_SIGN,
+    flips_in_mirror,
+    home_pose,
+)
 from gesture.keyframes import Keyframe, animate
 from gesture.library import (
     BUILTIN_LIBRARY,
@@ -43,8 +51,6 @@ Pose = dict[str, float]
 
 _ARM_PARTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow",
               "wrist_roll", "wrist_pitch", "wrist_yaw")  # fmt: skip
-# Written in the left arm's convention; these flip sign on the right arm (mirror in y).
-_MIRRORED = {"shoulder_roll", "shoulder_yaw", "wrist_roll", "wrist_yaw"}
 _HOME = home_pose()
 
 
@@ -65,7 +71,7 @@ def arm(side: str, pitch: float | None = None, roll: float | None = None,
     for part, value in zip(_ARM_PARTS, values):
         if value is None:
             continue
-        sign = -1.0 if (side == "right" and part in _MIRRORED) else 1.0
+        sign = -1.0 if (side == "right" and flips_in_mirror(part)) else 1.0
         out[f"{side}_{part}"] = sign * value
     return out
 
@@ -82,18 +88,9 @@ def waist(yaw: float = 0.0, roll: float = 0.0, pitch: float = 0.0) -> Pose:
 
 
 def mirror(pose: Pose) -> Pose:
-    """The same pose with left and right swapped (waist yaw and roll reversed)."""
-    out = {}
-    for name, value in pose.items():
-        if name.startswith(("left_", "right_")):
-            side, part = name.split("_", 1)
-            other = "right" if side == "left" else "left"
-            out[f"{other}_{part}"] = -value if part in _MIRRORED else value
-        elif name in ("waist_yaw", "waist_roll"):
-            out[name] = -value
-        else:
-            out[name] = value
-    return out
+    """The same pose with left and right swapped, rolls and yaws reversed (control.joints)."""
+    return {G1_JOINTS[MIRROR_INDEX[JOINT_INDEX[name]]]: MIRROR_SIGN[JOINT_INDEX[name]] * value
+            for name, value in pose.items()}  # fmt: skip
 
 
 def blend(a: Pose, b: Pose, s: float) -> Pose:
