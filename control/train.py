@@ -31,13 +31,14 @@ def geometric_knots(knots: tuple[tuple[int, float], ...], samples: int) -> float
 
 
 @dataclass(frozen=True)
-class KernelSchedule:
-    """A RewardConfig kernel width against samples, as (samples, width) knots."""
+class RewardSchedule:
+    """A RewardConfig field (a kernel width or a term's weight) against samples, as
+    (samples, value) knots."""
 
     field: str
     knots: tuple[tuple[int, float], ...]
 
-    def width(self, samples: int) -> float:
+    def value(self, samples: int) -> float:
         return geometric_knots(self.knots, samples)
 
 
@@ -68,15 +69,21 @@ class TrainConfig:
     # 0.017), so a second stage narrows the leg kernel, which it leans on for balance, and
     # the arm kernel further. At 26.9 M the leg kernel was still flat around the policy's error
     # (a 0.026 rad mean leg error scored exp(-0.0007 / 0.01) = 0.93 of the best), so a third
-    # stage narrows all three to about the error the baseline reaches.
-    sharpening: tuple[KernelSchedule, ...] = (
-        KernelSchedule("arm_sigma", ((3_000_000, 0.3), (12_000_000, 0.02), (15_000_000, 0.02),
+    # stage narrows all three to about the error the baseline reaches. At 35.9 M the policy
+    # still held a stance of its own, the left knee bent 0.07-0.08 rad from the first second of
+    # a quiet gesture (the baseline: 0.003) and the arm yaws 0.02-0.03 off; at w_leg 0.3 that
+    # cost it 0.08 of a reward of 2, too little to leave the habit, so a fourth stage weighs
+    # the joint terms up (legs 0.3 -> 1.5, arms 1 -> 2).
+    reward_schedule: tuple[RewardSchedule, ...] = (
+        RewardSchedule("arm_sigma", ((3_000_000, 0.3), (12_000_000, 0.02), (15_000_000, 0.02),
                                      (24_000_000, 0.005), (27_000_000, 0.005),
                                      (36_000_000, 0.001))),  # fmt: skip
-        KernelSchedule("waist_sigma", ((3_000_000, 0.03), (12_000_000, 0.003),
+        RewardSchedule("waist_sigma", ((3_000_000, 0.03), (12_000_000, 0.003),
                                        (27_000_000, 0.003), (36_000_000, 0.001))),  # fmt: skip
-        KernelSchedule("leg_sigma", ((15_000_000, 0.05), (24_000_000, 0.01), (27_000_000, 0.01),
+        RewardSchedule("leg_sigma", ((15_000_000, 0.05), (24_000_000, 0.01), (27_000_000, 0.01),
                                      (36_000_000, 0.002))),  # fmt: skip
+        RewardSchedule("w_leg", ((36_000_000, 0.3), (38_000_000, 1.5))),
+        RewardSchedule("w_arm", ((36_000_000, 1.0), (38_000_000, 2.0))),
     )
     # A ceiling on the policy's exploration std (on tanh's input), lowered with the second
     # sharpening stage: at std 0.3 the servo targets jittered by up to 0.1 rad, five times the
@@ -167,8 +174,8 @@ class Trainer:
 
     # ------------------------------------------------------------------ training
     def _curriculum(self) -> None:
-        for k in self.cfg.sharpening:
-            setattr(self.envs.reward_cfg, k.field, k.width(self.samples))
+        for k in self.cfg.reward_schedule:
+            setattr(self.envs.reward_cfg, k.field, k.value(self.samples))
         cap = np.log(geometric_knots(self.cfg.action_std_cap, self.samples))
         with torch.no_grad():
             self.model.log_std.clamp_(max=float(cap))
@@ -304,6 +311,8 @@ class Trainer:
                     "action_std": float(torch.exp(self.model.log_std.detach()).mean()),
                     "arm_sigma": self.envs.reward_cfg.arm_sigma,
                     "leg_sigma": self.envs.reward_cfg.leg_sigma,
+                    "w_leg": self.envs.reward_cfg.w_leg,
+                    "w_arm": self.envs.reward_cfg.w_arm,
                     **upd,
                 }
                 self.history.append(rec)
@@ -344,8 +353,9 @@ def plot_training_log(log_path: Path, out: Path) -> Path | None:
     ax[1].set_ylim(0, 1)
     ax[2].plot(s, [r["samples_per_s"] for r in rows])
     ax[2].set_title("samples / s")
-    # The curriculum: kernel widths (rad^2) and the exploration std, log scale.
-    for key in ("arm_sigma", "leg_sigma", "action_std"):
+    # The curriculum: kernel widths (rad^2), joint-term weights and the exploration std, log
+    # scale.
+    for key in ("arm_sigma", "leg_sigma", "action_std", "w_leg", "w_arm"):
         if any(key in r for r in rows):
             ax[3].plot(s, [r.get(key, np.nan) for r in rows], label=key)
     ax[3].set_yscale("log")

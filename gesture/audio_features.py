@@ -426,6 +426,18 @@ def extract_file(path: str | Path) -> AudioFeatures:
     return extract(load_wav(path), SAMPLE_RATE)
 
 
+def warm_numba_cache() -> None:
+    """Compile librosa's cached numba kernels (onset peak picking, tempo) in this process.
+
+    Call it before starting worker processes that extract features: then they all load the
+    kernels from librosa's on-disk cache. Two fresh workers compiling them at the same moment
+    left a corrupted cache here that made every later process segfault in onset_detect.
+    """
+    t = np.arange(2 * SAMPLE_RATE) / SAMPLE_RATE
+    clicks = (np.sin(2 * np.pi * 220 * t) * (np.sin(2 * np.pi * 3 * t) > 0.9)).astype(np.float32)
+    extract(clicks, SAMPLE_RATE)
+
+
 # ----------------------------------------------------------------------------- normalizer
 
 

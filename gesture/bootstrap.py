@@ -1115,6 +1115,9 @@ def bootstrap(
     else:
         import multiprocessing
 
+        from gesture.audio_features import warm_numba_cache
+
+        warm_numba_cache()  # the workers then load librosa's kernels, none writes them
         ctx = multiprocessing.get_context("spawn")  # no forked copies of threads or sessions
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                  initargs=(config.voice, config.library)) as pool:  # fmt: skip

@@ -379,6 +379,9 @@ def prepare(
     elif todo:
         import multiprocessing
 
+        from gesture.audio_features import warm_numba_cache
+
+        warm_numba_cache()  # the workers then load librosa's kernels, none writes them
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                  initargs=(upper_body,)) as pool:  # fmt: skip

@@ -225,14 +225,14 @@ def test_training_resumes_from_its_checkpoint_and_log(tmp_path):
 
 
 def test_kernel_schedule_narrows_geometrically_between_its_knots():
-    from control.train import KernelSchedule
+    from control.train import RewardSchedule
 
-    k = KernelSchedule("leg_sigma", ((1_000, 0.04), (3_000, 0.01), (5_000, 0.01), (6_000, 0.0025)))
-    assert k.width(0) == pytest.approx(0.04)
-    assert k.width(2_000) == pytest.approx(0.02)  # the geometric mean halfway
-    assert k.width(4_000) == pytest.approx(0.01)
-    assert k.width(5_500) == pytest.approx(0.005)
-    assert k.width(10_000) == pytest.approx(0.0025)
+    k = RewardSchedule("leg_sigma", ((1_000, 0.04), (3_000, 0.01), (5_000, 0.01), (6_000, 0.0025)))
+    assert k.value(0) == pytest.approx(0.04)
+    assert k.value(2_000) == pytest.approx(0.02)  # the geometric mean halfway
+    assert k.value(4_000) == pytest.approx(0.01)
+    assert k.value(5_500) == pytest.approx(0.005)
+    assert k.value(10_000) == pytest.approx(0.0025)
 
 
 def test_exploration_std_is_capped_by_its_schedule(tmp_path):
