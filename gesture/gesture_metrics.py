@@ -1,8 +1,8 @@
 """The co-speech gesture field's metrics, as `g1talk bench gpt` computes them.
 
 Features. FGD and Diversity need a motion feature space. We use the RVQ-VAE encoder's
-*pre-quantization* latents (gesture/rvq.py, both parts concatenated: 2 x 64 = 128 dims per
-80 ms token step), not a separately trained motion encoder: the tokenizer was trained for
+*pre-quantization* latents (gesture/rvq.py, both parts concatenated: 2 x `code_dim` (16) = 32
+dims per 80 ms token step), not a separately trained motion encoder: the tokenizer was trained for
 reconstruction on the same kind of motion, its latents summarize ~0.2 s of body and arm motion
 (the convolution's receptive field), and using it keeps the metric tied to the motion space the
 generator works in. Its drawback: it is not independent of the generator's tokenizer, so FGD
@@ -24,8 +24,8 @@ values are only comparable between checkpoints trained against the same RVQ-VAE.
 - `fgd_resampled_gt` (bootstrap corpora only): the per-take FGD of the take's motion composed
   again with other random draws from its own words, prominence and expressiveness
   (gesture.bootstrap.recompose_take) - what a perfect model of the corpus process scores, so
-  the floor under `fgd`. On the 60-minute corpus's test split it is 31.4 against a random
-  baseline of 58.2: even a perfect model misses 0.5 x the baseline.
+  the floor under `fgd`. On the 60-minute corpus's test split it is 11.2 against a random
+  baseline of 21.3 (session 5's tokenizer): even a perfect model misses 0.5 x the baseline.
 - Diversity: windows of `DIVERSITY_WINDOW` token steps (2.56 s) are summarized by their mean
   latent; diversity is the mean L2 distance over all pairs of windows of the split.
 - Per-joint RMSE (the paper's Table 1): joint angles of generated vs ground-truth motion, frame
@@ -200,6 +200,26 @@ def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0) -> dict:
         "rtf": round(t_motion / max(t_wall, 1e-9), 1),
         "rtf_cpu": round(t_motion / max(t_cpu, 1e-9), 1),
     }
+
+
+def evaluate_over_seeds(gen, corpus, split: str = "test", seeds: tuple[int, ...] = (0,)) -> dict:
+    """`evaluate_generator` with each sampling seed, averaged (RMSEs pooled over the runs);
+    `fgd_per_seed` shows the spread, which one seed hides (session 6: 24 to 32)."""
+    runs = [evaluate_generator(gen, corpus, split, s) for s in seeds]
+    if len(runs) == 1:
+        return runs[0]
+    out = dict(runs[0])
+    for key, value in runs[0].items():
+        if key == "rmse_per_joint":
+            out[key] = {n: round(float(np.sqrt(np.mean([r[key][n] ** 2 for r in runs]))), 5)
+                        for n in value}  # fmt: skip
+        elif key == "rmse_mean":
+            out[key] = round(float(np.mean(list(out["rmse_per_joint"].values()))), 5)
+        elif isinstance(value, float) and key != "seconds":
+            out[key] = round(float(np.mean([r[key] for r in runs])), 4)
+    out["fgd_per_seed"] = [r["fgd"] for r in runs]
+    out["seeds"] = list(seeds)
+    return out
 
 
 def fgd_resampled_ground_truth(tok: MotionTokenizer, corpus, split: str = "test",

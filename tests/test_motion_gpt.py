@@ -332,3 +332,9 @@ def test_cli_gesture_from_audio_and_bench(tmp_path, generator, tok):
                 "diversity", "diversity_gt", "rtf"):
         assert key in metrics
     assert len(metrics["rmse_per_joint"]) == 29 and metrics["fgd"] >= 0
+    res = runner.invoke(app, ["bench", "gpt", "--data", str(tmp_path / "c"), "--gpt", str(gpt),
+                              "--rvq", str(rvq), "--seeds", "2", "--json"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    two = json.loads(res.stdout.strip().splitlines()[-1])
+    assert two["seeds"] == [0, 1000] and two["fgd_per_seed"][0] == metrics["fgd"]
+    assert two["fgd"] == pytest.approx(np.mean(two["fgd_per_seed"]), abs=1e-3)

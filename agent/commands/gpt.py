@@ -152,11 +152,13 @@ def bench_gpt(
     rvq: Path | None = typer.Option(None, help="Tokenizer checkpoint (default: shipped)."),
     split: str = typer.Option("test"),
     seed: int = typer.Option(0),
+    seeds: int = typer.Option(1, min=1, help="Sampling seeds to average over (seed, "
+                              "seed+1000, ...); FGD varies from one to the next."),
 ) -> None:
     """Held-out FGD, Beat Consistency, Diversity, per-joint RMSE and speed of the Motion-GPT."""
     import torch
 
-    from gesture.gesture_metrics import evaluate_generator, fgd_resampled_ground_truth
+    from gesture.gesture_metrics import evaluate_over_seeds, fgd_resampled_ground_truth
     from gesture.motion_gpt import BeatGenerator
     from gesture.rvq import MotionTokenizer
 
@@ -171,7 +173,8 @@ def bench_gpt(
     gen = BeatGenerator.load(gpt, tok)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        metrics = evaluate_generator(gen, corpus, split, seed)
+        metrics = evaluate_over_seeds(gen, corpus, split,
+                                      tuple(seed + 1000 * i for i in range(seeds)))
         if corpus.kind == "bootstrap":
             metrics["fgd_resampled_gt"] = fgd_resampled_ground_truth(gen.tokenizer, corpus, split)
     metrics["checkpoint_step"] = gen.meta.get("step")
