@@ -264,3 +264,23 @@ def test_ctrl_c_finishes_the_iteration_saves_and_resumes_there(tmp_path):
     assert load_checkpoint(out)[1]["iteration"] == 2
     assert [json.loads(x)["iteration"] for x in trainer.log_path.read_text().splitlines()] == [1, 2]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+
+
+def test_bench_summary_pools_rmse_and_offset_over_frames():
+    from agent.commands.tracker import _summarize
+
+    def cond(err: float, frames: int, fell: bool = False) -> dict:
+        e = np.full(29, err)
+        return {"fell": fell, "sq": (frames * e**2).tolist(), "err": (frames * e).tolist(),
+                "root_sq": [0.0, 0.0, 0.0], "frames": frames, "ms_per_step": 1.0}  # fmt: skip
+
+    keys = [f"{c}/{k}" for c in ("nominal", "randomized", "push") for k in ("policy", "baseline")]
+    # A clip held 0.03 rad off for 100 frames and one 0.01 rad the other way for 300 frames.
+    results = [{"index": 0, "policy_ms": 0.3, "conditions": {k: cond(0.03, 100) for k in keys}},
+               {"index": 1, "policy_ms": 0.5,
+                "conditions": {k: cond(-0.01, 300, fell=True) for k in keys}}]  # fmt: skip
+    m = _summarize(results, ["a", "b"])
+    assert m["rmse_mean"] == pytest.approx(np.sqrt((100 * 0.03**2 + 300 * 0.01**2) / 400), abs=1e-5)
+    assert m["offset_per_joint"]["left_knee"] == pytest.approx((3.0 - 3.0) / 400, abs=1e-6)
+    assert m["fall_rate"] == 0.5 and m["policy_fell_on"] == ["b"] and m["push_survival"] == 0.5
+    assert m["policy_ms"] == pytest.approx(0.4)

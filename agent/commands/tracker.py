@@ -162,10 +162,11 @@ def bench_tracker(
     metrics["wall_s"] = round(time.time() - t0, 1)
     if not json_out:
         table = Table(title="Tracking RMSE (rad), held-out clips, nominal physics")
-        for col in ("joint", "policy", "baseline", "paper Table 2"):
+        for col in ("joint", "policy", "policy offset", "baseline", "paper Table 2"):
             table.add_column(col)
         for j, name in enumerate(G1_JOINTS):
             table.add_row(name, f"{metrics['rmse_per_joint'][name]:.4f}",
+                          f"{metrics['offset_per_joint'][name]:+.4f}",
                           f"{metrics['baseline_rmse_per_joint'][name]:.4f}",
                           f"{PAPER_TABLE2[j]:.4f}")  # fmt: skip
         Console().print(table)
@@ -207,6 +208,7 @@ def _evaluate_clip(job) -> dict:
             out[(cond, ctl_name)] = {
                 "fell": r.fell,
                 "sq": ((r.ref_joint_pos - r.sim_joint_pos) ** 2).sum(0).tolist(),
+                "err": (r.sim_joint_pos - r.ref_joint_pos).sum(0).tolist(),
                 "root_sq": ((r.ref_root_pos - r.sim_root_pos) ** 2).sum(0).tolist(),
                 "frames": len(r.times),
                 "ms_per_step": 1e3 * wall / max(1, len(r.times)),
@@ -239,29 +241,35 @@ def _policy_ms(ctl, motion) -> float:
 def _summarize(results: list[dict], names: list[str]) -> dict:
     def pooled(key: str):
         sq = np.zeros(29)
+        err = np.zeros(29)
         root = np.zeros(3)
         frames = 0
         falls = 0
         for r in results:
             c = r["conditions"][key]
             sq += np.array(c["sq"])
+            err += np.array(c["err"])
             root += np.array(c["root_sq"])
             frames += c["frames"]
             falls += c["fell"]
         rmse = np.sqrt(sq / max(1, frames))
-        return rmse, np.sqrt(root / max(1, frames)), falls / max(1, len(results))
+        offset = err / max(1, frames)
+        return rmse, np.sqrt(root / max(1, frames)), falls / max(1, len(results)), offset
 
-    p_rmse, p_root, p_fall = pooled("nominal/policy")
-    b_rmse, _, b_fall = pooled("nominal/baseline")
-    pr_rmse, _, pr_fall = pooled("randomized/policy")
-    br_rmse, _, br_fall = pooled("randomized/baseline")
-    _, _, push_fall = pooled("push/policy")
-    _, _, bpush_fall = pooled("push/baseline")
+    p_rmse, p_root, p_fall, p_offset = pooled("nominal/policy")
+    b_rmse, _, b_fall, _ = pooled("nominal/baseline")
+    pr_rmse, _, pr_fall, _ = pooled("randomized/policy")
+    br_rmse, _, br_fall, _ = pooled("randomized/baseline")
+    _, _, push_fall, _ = pooled("push/policy")
+    _, _, bpush_fall, _ = pooled("push/baseline")
     fell_names = [names[r["index"]] for r in results if r["conditions"]["nominal/policy"]["fell"]]
     return {
         "clips": len(results),
         "rmse_mean": round(float(p_rmse.mean()), 5),
         "rmse_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, p_rmse)},
+        # The signed mean error (simulated - reference): the part of the RMSE that is a
+        # stance the policy holds rather than lag or noise.
+        "offset_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, p_offset)},
         "root_pos_rmse": [round(float(v), 5) for v in p_root],
         "fall_rate": round(p_fall, 4),
         "baseline_rmse_mean": round(float(b_rmse.mean()), 5),
