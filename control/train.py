@@ -55,7 +55,10 @@ class TrainConfig:
     lr: float = 3e-4
     lr_min: float = 1e-5
     lr_max: float = 1e-3
-    kl_target: float = 0.01
+    # The KL-adaptive step size aims at this KL per update, against samples. In the fourth
+    # stage the policy left its stance slowly (left knee offset 0.074 -> 0.067 rad over 3.3 M
+    # samples) with the step size at its floor, so the target is raised there.
+    kl_target: tuple[tuple[int, float], ...] = ((39_500_000, 0.01), (40_500_000, 0.03))
     entropy: float = 0.002
     value_coef: float = 1.0
     max_grad_norm: float = 1.0
@@ -274,9 +277,10 @@ class Trainer:
                 vls.append(vl.item())
             # KL-adaptive step size, as in rsl_rl.
             kl_mean = float(np.mean(kls[-cfg.minibatches:]))
-            if kl_mean > 2 * cfg.kl_target:
+            kl_target = geometric_knots(cfg.kl_target, self.samples)
+            if kl_mean > 2 * kl_target:
                 self.lr = max(cfg.lr_min, self.lr / 1.5)
-            elif kl_mean < 0.5 * cfg.kl_target:
+            elif kl_mean < 0.5 * kl_target:
                 self.lr = min(cfg.lr_max, self.lr * 1.5)
             for g in self.opt.param_groups:
                 g["lr"] = self.lr
