@@ -33,7 +33,7 @@ def geometric_knots(knots: tuple[tuple[int, float], ...], samples: int) -> float
 @dataclass(frozen=True)
 class RewardSchedule:
     """A RewardConfig field (a kernel width or a term's weight) against samples, as
-    (samples, value) knots."""
+    (samples, value) knots; values must be > 0 (they are interpolated geometrically)."""
 
     field: str
     knots: tuple[tuple[int, float], ...]
@@ -73,7 +73,7 @@ class TrainConfig:
     # the arm kernel further. At 26.9 M the leg kernel was still flat around the policy's error
     # (a 0.026 rad mean leg error scored exp(-0.0007 / 0.01) = 0.93 of the best), so a third
     # stage narrows all three to about the error the baseline reaches. At 35.9 M the policy
-    # still held a stance of its own, the left knee bent 0.07-0.08 rad from the first second of
+    # still held a stance of its own, the left knee bent 0.073 rad from the first second of
     # a quiet gesture (the baseline: 0.003) and the arm yaws 0.02-0.03 off; at w_leg 0.3 that
     # cost it 0.08 of a reward of 2, too little to leave the habit, so a fourth stage weighs
     # the joint terms up (legs 0.3 -> 1.5, arms 1 -> 2).

@@ -213,10 +213,11 @@ def evaluate_over_seeds(gen, corpus, split: str = "test", seeds: tuple[int, ...]
         if key == "rmse_per_joint":
             out[key] = {n: round(float(np.sqrt(np.mean([r[key][n] ** 2 for r in runs]))), 5)
                         for n in value}  # fmt: skip
-        elif key == "rmse_mean":
-            out[key] = round(float(np.mean(list(out["rmse_per_joint"].values()))), 5)
-        elif isinstance(value, float) and key != "seconds":
+        elif key.startswith("rtf"):
+            out[key] = round(float(np.mean([r[key] for r in runs])), 1)
+        elif isinstance(value, float) and key not in ("seconds", "rmse_mean"):
             out[key] = round(float(np.mean([r[key] for r in runs])), 4)
+    out["rmse_mean"] = round(float(np.mean(list(out["rmse_per_joint"].values()))), 5)
     out["fgd_per_seed"] = [r["fgd"] for r in runs]
     out["seeds"] = list(seeds)
     return out

@@ -338,3 +338,5 @@ def test_cli_gesture_from_audio_and_bench(tmp_path, generator, tok):
     two = json.loads(res.stdout.strip().splitlines()[-1])
     assert two["seeds"] == [0, 1000] and two["fgd_per_seed"][0] == metrics["fgd"]
     assert two["fgd"] == pytest.approx(np.mean(two["fgd_per_seed"]), abs=1e-3)
+    assert two["rmse_mean"] == pytest.approx(np.mean(list(two["rmse_per_joint"].values())),
+                                             abs=1e-5)  # fmt: skip

@@ -275,12 +275,14 @@ def test_bench_summary_pools_rmse_and_offset_over_frames():
                 "root_sq": [0.0, 0.0, 0.0], "frames": frames, "ms_per_step": 1.0}  # fmt: skip
 
     keys = [f"{c}/{k}" for c in ("nominal", "randomized", "push") for k in ("policy", "baseline")]
-    # A clip held 0.03 rad off for 100 frames and one 0.01 rad the other way for 300 frames.
+    # A clip held 0.03 rad off for 100 frames and one 0.01 rad for 300 frames: pooled over
+    # frames the offset is 0.015 (a mean over clips would say 0.02).
     results = [{"index": 0, "policy_ms": 0.3, "conditions": {k: cond(0.03, 100) for k in keys}},
                {"index": 1, "policy_ms": 0.5,
-                "conditions": {k: cond(-0.01, 300, fell=True) for k in keys}}]  # fmt: skip
+                "conditions": {k: cond(0.01, 300, fell=True) for k in keys}}]  # fmt: skip
     m = _summarize(results, ["a", "b"])
     assert m["rmse_mean"] == pytest.approx(np.sqrt((100 * 0.03**2 + 300 * 0.01**2) / 400), abs=1e-5)
-    assert m["offset_per_joint"]["left_knee"] == pytest.approx((3.0 - 3.0) / 400, abs=1e-6)
+    assert m["offset_per_joint"]["left_knee"] == pytest.approx(0.015, abs=1e-6)
+    assert m["baseline_offset_per_joint"]["right_elbow"] == pytest.approx(0.015, abs=1e-6)
     assert m["fall_rate"] == 0.5 and m["policy_fell_on"] == ["b"] and m["push_survival"] == 0.5
     assert m["policy_ms"] == pytest.approx(0.4)

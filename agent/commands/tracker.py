@@ -162,12 +162,14 @@ def bench_tracker(
     metrics["wall_s"] = round(time.time() - t0, 1)
     if not json_out:
         table = Table(title="Tracking RMSE (rad), held-out clips, nominal physics")
-        for col in ("joint", "policy", "policy offset", "baseline", "paper Table 2"):
+        for col in ("joint", "policy", "policy offset", "baseline", "baseline offset",
+                    "paper Table 2"):  # fmt: skip
             table.add_column(col)
         for j, name in enumerate(G1_JOINTS):
             table.add_row(name, f"{metrics['rmse_per_joint'][name]:.4f}",
                           f"{metrics['offset_per_joint'][name]:+.4f}",
                           f"{metrics['baseline_rmse_per_joint'][name]:.4f}",
+                          f"{metrics['baseline_offset_per_joint'][name]:+.4f}",
                           f"{PAPER_TABLE2[j]:.4f}")  # fmt: skip
         Console().print(table)
     print(json.dumps(metrics))
@@ -257,7 +259,7 @@ def _summarize(results: list[dict], names: list[str]) -> dict:
         return rmse, np.sqrt(root / max(1, frames)), falls / max(1, len(results)), offset
 
     p_rmse, p_root, p_fall, p_offset = pooled("nominal/policy")
-    b_rmse, _, b_fall, _ = pooled("nominal/baseline")
+    b_rmse, _, b_fall, b_offset = pooled("nominal/baseline")
     pr_rmse, _, pr_fall, _ = pooled("randomized/policy")
     br_rmse, _, br_fall, _ = pooled("randomized/baseline")
     _, _, push_fall, _ = pooled("push/policy")
@@ -274,6 +276,7 @@ def _summarize(results: list[dict], names: list[str]) -> dict:
         "fall_rate": round(p_fall, 4),
         "baseline_rmse_mean": round(float(b_rmse.mean()), 5),
         "baseline_rmse_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, b_rmse)},
+        "baseline_offset_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, b_offset)},
         "baseline_fall_rate": round(b_fall, 4),
         "randomized_rmse_mean": round(float(pr_rmse.mean()), 5),
         "randomized_fall_rate": round(pr_fall, 4),
