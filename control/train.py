@@ -253,6 +253,7 @@ class Trainer:
         adv = batch["adv"]
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         mb = n // cfg.minibatches
+        kl_target = geometric_knots(cfg.kl_target, self.samples)
         kls, pls, vls = [], [], []
         for _ in range(cfg.epochs):
             perm = torch.randperm(n)
@@ -277,7 +278,6 @@ class Trainer:
                 vls.append(vl.item())
             # KL-adaptive step size, as in rsl_rl.
             kl_mean = float(np.mean(kls[-cfg.minibatches:]))
-            kl_target = geometric_knots(cfg.kl_target, self.samples)
             if kl_mean > 2 * kl_target:
                 self.lr = max(cfg.lr_min, self.lr / 1.5)
             elif kl_mean < 0.5 * kl_target:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import time
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -207,10 +208,11 @@ def _evaluate_clip(job) -> dict:
             t0 = time.perf_counter()
             r = rollout(motion, sim, ctl, push=push)
             wall = time.perf_counter() - t0
+            err = r.sim_joint_pos - r.ref_joint_pos
             out[(cond, ctl_name)] = {
                 "fell": r.fell,
-                "sq": ((r.ref_joint_pos - r.sim_joint_pos) ** 2).sum(0).tolist(),
-                "err": (r.sim_joint_pos - r.ref_joint_pos).sum(0).tolist(),
+                "sq": (err**2).sum(0).tolist(),
+                "err": err.sum(0).tolist(),
                 "root_sq": ((r.ref_root_pos - r.sim_root_pos) ** 2).sum(0).tolist(),
                 "frames": len(r.times),
                 "ms_per_step": 1e3 * wall / max(1, len(r.times)),
@@ -240,50 +242,54 @@ def _policy_ms(ctl, motion) -> float:
     return 1e3 * (time.perf_counter() - t0) / len(frames)
 
 
-def _summarize(results: list[dict], names: list[str]) -> dict:
-    def pooled(key: str):
-        sq = np.zeros(29)
-        err = np.zeros(29)
-        root = np.zeros(3)
-        frames = 0
-        falls = 0
-        for r in results:
-            c = r["conditions"][key]
-            sq += np.array(c["sq"])
-            err += np.array(c["err"])
-            root += np.array(c["root_sq"])
-            frames += c["frames"]
-            falls += c["fell"]
-        rmse = np.sqrt(sq / max(1, frames))
-        offset = err / max(1, frames)
-        return rmse, np.sqrt(root / max(1, frames)), falls / max(1, len(results)), offset
+@dataclass
+class _Pooled:
+    """One condition of one controller, pooled over every frame of every clip."""
 
-    p_rmse, p_root, p_fall, p_offset = pooled("nominal/policy")
-    b_rmse, _, b_fall, b_offset = pooled("nominal/baseline")
-    pr_rmse, _, pr_fall, _ = pooled("randomized/policy")
-    br_rmse, _, br_fall, _ = pooled("randomized/baseline")
-    _, _, push_fall, _ = pooled("push/policy")
-    _, _, bpush_fall, _ = pooled("push/baseline")
+    rmse: np.ndarray  # (29,) rad
+    offset: np.ndarray  # (29,) signed mean error, simulated - reference
+    root_rmse: np.ndarray  # (3,) m
+    fall_rate: float
+
+
+def _pool(results: list[dict], key: str) -> _Pooled:
+    conds = [r["conditions"][key] for r in results]
+    frames = max(1, sum(c["frames"] for c in conds))
+    total = lambda field: np.sum([c[field] for c in conds], axis=0)  # noqa: E731
+    return _Pooled(rmse=np.sqrt(total("sq") / frames), offset=total("err") / frames,
+                   root_rmse=np.sqrt(total("root_sq") / frames),
+                   fall_rate=sum(c["fell"] for c in conds) / max(1, len(conds)))  # fmt: skip
+
+
+def _per_joint(values: np.ndarray) -> dict[str, float]:
+    return {n: round(float(v), 5) for n, v in zip(G1_JOINTS, values)}
+
+
+def _summarize(results: list[dict], names: list[str]) -> dict:
+    policy, baseline = _pool(results, "nominal/policy"), _pool(results, "nominal/baseline")
+    rand_policy = _pool(results, "randomized/policy")
+    rand_baseline = _pool(results, "randomized/baseline")
+    push_policy, push_baseline = _pool(results, "push/policy"), _pool(results, "push/baseline")
     fell_names = [names[r["index"]] for r in results if r["conditions"]["nominal/policy"]["fell"]]
     return {
         "clips": len(results),
-        "rmse_mean": round(float(p_rmse.mean()), 5),
-        "rmse_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, p_rmse)},
-        # The signed mean error (simulated - reference): the part of the RMSE that is a
-        # stance the policy holds rather than lag or noise.
-        "offset_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, p_offset)},
-        "root_pos_rmse": [round(float(v), 5) for v in p_root],
-        "fall_rate": round(p_fall, 4),
-        "baseline_rmse_mean": round(float(b_rmse.mean()), 5),
-        "baseline_rmse_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, b_rmse)},
-        "baseline_offset_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, b_offset)},
-        "baseline_fall_rate": round(b_fall, 4),
-        "randomized_rmse_mean": round(float(pr_rmse.mean()), 5),
-        "randomized_fall_rate": round(pr_fall, 4),
-        "baseline_randomized_rmse_mean": round(float(br_rmse.mean()), 5),
-        "baseline_randomized_fall_rate": round(br_fall, 4),
-        "push_survival": round(1.0 - push_fall, 4),
-        "baseline_push_survival": round(1.0 - bpush_fall, 4),
+        "rmse_mean": round(float(policy.rmse.mean()), 5),
+        "rmse_per_joint": _per_joint(policy.rmse),
+        # The signed mean error: the part of the RMSE that is a stance the policy holds
+        # rather than lag or noise.
+        "offset_per_joint": _per_joint(policy.offset),
+        "root_pos_rmse": [round(float(v), 5) for v in policy.root_rmse],
+        "fall_rate": round(policy.fall_rate, 4),
+        "baseline_rmse_mean": round(float(baseline.rmse.mean()), 5),
+        "baseline_rmse_per_joint": _per_joint(baseline.rmse),
+        "baseline_offset_per_joint": _per_joint(baseline.offset),
+        "baseline_fall_rate": round(baseline.fall_rate, 4),
+        "randomized_rmse_mean": round(float(rand_policy.rmse.mean()), 5),
+        "randomized_fall_rate": round(rand_policy.fall_rate, 4),
+        "baseline_randomized_rmse_mean": round(float(rand_baseline.rmse.mean()), 5),
+        "baseline_randomized_fall_rate": round(rand_baseline.fall_rate, 4),
+        "push_survival": round(1.0 - push_policy.fall_rate, 4),
+        "baseline_push_survival": round(1.0 - push_baseline.fall_rate, 4),
         "policy_ms": round(float(np.mean([r["policy_ms"] for r in results])), 4),
         "policy_fell_on": fell_names[:20],
     }
