@@ -546,7 +546,7 @@ class BeatGenerator:
 
 
 def check_tokenizer(cfg: GPTConfig, meta: dict, tok: MotionTokenizer, path: Path) -> None:
-    if tok.cfg.levels != cfg.levels or tok.cfg.codes != cfg.codes:
+    if tok.cfg.levels < cfg.levels or tok.cfg.codes != cfg.codes:
         raise GPTError(f"{path} predicts {cfg.levels} levels x {cfg.codes} codes but the RVQ-VAE "
                        f"has {tok.cfg.levels} x {tok.cfg.codes}; pass the tokenizer it was "
                        "trained with (--rvq) or retrain with `g1talk train gpt`")  # fmt: skip

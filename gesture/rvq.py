@@ -227,8 +227,12 @@ class ResidualQuantizer(nn.Module):
             self.usage[level, dead] = 1.0
 
     def decode_codes(self, codes: torch.Tensor, levels: int | None = None) -> torch.Tensor:
-        """codes (B, L, T) -> z (B, D, T) summing the first `levels` codebooks."""
-        n = self.cfg.levels if levels is None else levels
+        """codes (B, L, T) -> z (B, D, T) summing the first `levels` codebooks (default: all
+        L levels given; a Motion-GPT may speak only the coarser levels of its tokenizer)."""
+        if codes.shape[1] > self.cfg.levels:
+            raise RVQError(f"{codes.shape[1]} levels of codes for a {self.cfg.levels}-level "
+                           "quantizer")  # fmt: skip
+        n = codes.shape[1] if levels is None else min(levels, codes.shape[1])
         z = sum(self.codebooks[lv][codes[:, lv]] for lv in range(n))
         return z.permute(0, 2, 1)
 

@@ -84,7 +84,8 @@ def tokenize_corpus(corpus, tok: MotionTokenizer, cfg: GPTConfig,
                     cache_dir: Path | None = CACHE_DIR) -> TokenData:  # fmt: skip
     """All splits of a corpus as token steps, from the cache when it holds this RVQ and corpus."""
     rvq_hash = tokenizer_hash(tok)
-    file = None if cache_dir is None else Path(cache_dir) / f"{rvq_hash}-{corpus.data_hash[:16]}.npz"
+    name = f"{rvq_hash}-{corpus.data_hash[:16]}-L{cfg.levels}.npz"
+    file = None if cache_dir is None else Path(cache_dir) / name
     if file is not None and file.is_file():
         return _read_cache(file, rvq_hash, corpus.data_hash)
     splits = {}
@@ -208,6 +209,9 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
         if meta.get("rvq_hash") != data.rvq_hash:
             raise GPTError(f"{out} was trained against RVQ-VAE {meta.get('rvq_hash')}, this data "
                            f"is tokenized by {data.rvq_hash}; use a new -o")  # fmt: skip
+        if model.cfg.levels != model_cfg.levels:
+            raise GPTError(f"{out} predicts {model.cfg.levels} levels, not {model_cfg.levels}; "
+                           "pass its --levels or use a new -o")  # fmt: skip
         step, best = int(meta.get("step", 0)), float(meta.get("best_val", float("inf")))
         data.audio_norm = norm
         _trim_log(log_path, step)

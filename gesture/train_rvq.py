@@ -20,8 +20,9 @@ import numpy as np
 import torch
 
 from control.graceful import StopOnSignal
+from control.joints import LEG_JOINTS, WAIST_JOINTS
 from gesture.motion import REFERENCE_FPS, G1Motion
-from gesture.rvq import PARTS, MotionTokenizer, Normalizer, RVQConfig, RVQError, motion_features
+from gesture.rvq import ARMS_DIM, BODY_DIM, PARTS, MotionTokenizer, Normalizer, RVQConfig, RVQError, motion_features
 from gesture.rvq import reconstruction_losses
 
 
@@ -36,6 +37,13 @@ class RVQTrainConfig:
     seed: int = 0
     checkpoint_minutes: float = 5.0
     mirror: bool = True  # half the windows left-right mirrored
+    # Each motion is also seen played faster and slower (time-warped, then resampled to
+    # 50 fps), so held-out moves at tempos the training clips lack still land near codes.
+    speeds: tuple[float, ...] = ()
+    # Std (rad) of a constant offset added to every joint of a window: held-out real moves
+    # reach poses the training clips never hold (M_Move8's left hip roll is outside the
+    # training clips' 0.5-99.5 % range for 38 % of its frames), and the codes must cover them.
+    pose_jitter: float = 0.0
 
 
 def motion_sources(g1_moves: Path | None, held_out: bool) -> list[G1Motion]:
@@ -64,13 +72,21 @@ class WindowSampler:
     """
 
     def __init__(self, motions: list[G1Motion], window: int, normalizer: Normalizer, seed: int,
-                 weights: list[float] | None = None, mirror: bool = False):  # fmt: skip
+                 weights: list[float] | None = None, mirror: bool = False,
+                 speeds: tuple[float, ...] = (), pose_jitter: float = 0.0):  # fmt: skip
         self.window = window
         self.mirror = mirror
+        # The offset in normalized units, per feature column (zero outside joint angles).
+        self.jitter = {p: pose_jitter * joint_columns(p) / normalizer.std[p] for p in PARTS}
         self.rng = np.random.default_rng(seed)
         weights = [1.0] * len(motions) if weights is None else list(weights)
         if len(weights) != len(motions):
             raise ValueError(f"{len(weights)} weights for {len(motions)} motions")
+        if speeds:
+            # A speed variant takes the weight share of its motion, split with the original.
+            variants = [(time_warped(m, v), w) for m, w in zip(motions, weights) for v in speeds]
+            motions = list(motions) + [m for m, _ in variants]
+            weights = list(weights) + [w for _, w in variants]
         kept = [(m, w) for m, w in zip(motions, weights) if m.num_frames >= window]
         if not kept:
             raise ValueError(f"no training motion is at least {window} frames long")
@@ -91,8 +107,27 @@ class WindowSampler:
             f = self.mirrored[k] if flip else self.feats[k]
             s = self.rng.integers(0, len(f["body"]) - self.window + 1)
             for p in PARTS:
-                out[p].append(f[p][s : s + self.window].T)
+                w = f[p][s : s + self.window]
+                if self.jitter[p].any():
+                    w = w + self.jitter[p] * self.rng.normal(size=self.jitter[p].shape)
+                out[p].append(w.T)
         return {p: torch.from_numpy(np.stack(v).astype(np.float32)) for p, v in out.items()}
+
+
+def joint_columns(part: str) -> np.ndarray:
+    """1 for the feature columns of `part` that are joint angles, 0 for the root terms."""
+    cols = np.ones(BODY_DIM if part == "body" else ARMS_DIM, np.float32)
+    if part == "body":
+        cols[: BODY_DIM - len(LEG_JOINTS) - len(WAIST_JOINTS)] = 0.0
+    return cols
+
+
+def time_warped(m: G1Motion, speed: float) -> G1Motion:
+    """`m` played `speed` times as fast, at its own frame rate (root velocities scale too)."""
+    if speed <= 0:
+        raise ValueError(f"speed must be > 0, got {speed}")
+    fast = G1Motion(m.fps * speed, m.root_pos, m.root_quat, m.joint_pos, source=m.source)
+    return fast.resample(m.fps)
 
 
 def share_weights(groups: list[tuple[list[G1Motion], float]]) -> tuple[list[G1Motion], list[float]]:
@@ -144,7 +179,7 @@ def train_rvq(motions: list[G1Motion], out: Path, cfg: RVQTrainConfig = RVQTrain
     if state_path.is_file() and step:
         opt.load_state_dict(torch.load(state_path, weights_only=True)["optimizer"])
     sampler = WindowSampler(motions, cfg.window, model.normalizer, cfg.seed + step, weights,
-                            cfg.mirror)
+                            cfg.mirror, cfg.speeds, cfg.pose_jitter)
     dhash = data_hash(motions)
     last_save = time.time()
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -217,6 +217,25 @@ def test_checkpoint_loads_only_with_its_tokenizer(tmp_path, generator, tok):
         BeatGenerator.load(path, wide)
     with pytest.raises(GPTError, match="not found"):
         BeatGenerator.load(tmp_path / "missing.safetensors", tok)
+    shallow = MotionTokenizer(RVQConfig(width=16, code_dim=8, levels=2, codes=CODES, res_blocks=1))
+    with pytest.raises(GPTError, match="predicts 4 levels"):
+        BeatGenerator.load(path, shallow)
+
+
+def test_a_gpt_may_speak_the_coarse_levels_of_a_deeper_tokenizer(tmp_path, tok):
+    from dataclasses import replace
+
+    torch.manual_seed(3)
+    model = MotionGPT(replace(TINY, levels=2)).eval()
+    path = save_gpt(model, _identity_norm(), tmp_path / "g2.safetensors",
+                    {"rvq_hash": tokenizer_hash(tok)})  # fmt: skip
+    gen = BeatGenerator.load(path, tok)
+    codes = gen.stream(0).generate(_audio(41))
+    assert codes["arms"].shape == (2, 11)
+    motion = tok.decode(codes, frames=41)
+    assert np.allclose(motion.joint_pos, tok.decode(
+        {p: np.concatenate([c, np.zeros_like(c)]) for p, c in codes.items()}, levels=2,
+        frames=41).joint_pos)  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- trainer, corpus

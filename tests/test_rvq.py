@@ -17,6 +17,7 @@ from gesture.train_rvq import (
     evaluate,
     fit_normalizer,
     share_weights,
+    time_warped,
     train_rvq,
 )
 
@@ -135,6 +136,60 @@ def test_sampler_draws_by_weight_and_mirrors(clips):
     found = any(np.allclose(w, target[:, s : s + 32], atol=1e-5)
                 for w in batch for s in range(target.shape[1] - 31))
     assert found and batch.shape == (40, 14, 32)
+
+
+def test_time_warp_plays_the_motion_faster_at_the_same_frame_rate(clips):
+    m = clips[0]
+    fast = time_warped(m, 2.0)
+    assert fast.fps == m.fps
+    assert fast.num_frames == (m.num_frames - 1) // 2 + 1
+    # Frame k of the 2x motion is frame 2k of the original.
+    assert np.allclose(fast.joint_pos[5], m.joint_pos[10], atol=1e-9)
+    assert np.allclose(fast.root_lin_vel[5:-5], 2 * m.root_lin_vel[10:-10:2], atol=1e-6)
+    with pytest.raises(ValueError):
+        time_warped(m, 0.0)
+
+
+def test_sampler_adds_speed_variants_with_their_motions_weight(clips):
+    norm = fit_normalizer(clips)
+    weights = [1.0, 0.0, 0.0]
+    s = WindowSampler(clips, 32, norm, seed=0, weights=weights, speeds=(0.5, 2.0))
+    # The original and its two variants; the unweighted clips' variants draw nothing.
+    assert len(s.feats) == 9
+    drawn = {int(k) for k in s.rng.choice(len(s.feats), size=200, p=s.p)}
+    assert drawn == {0, 3, 4}  # clip 0 and its 0.5x and 2x versions
+    slow = motion_features(time_warped(clips[0], 0.5))["arms"]
+    assert np.allclose(s.feats[3]["arms"], norm.norm("arms", slow))
+
+
+def test_pose_jitter_shifts_each_windows_joints_by_a_constant(clips):
+    norm = fit_normalizer(clips)
+    s = WindowSampler(clips[:1], 32, norm, seed=0, pose_jitter=0.1)
+    body = s.batch(20)["body"].numpy()  # (20, D, 32)
+    feats = s.feats[0]["body"].T
+    shifts = []
+    for w in body:
+        # The window's start: where its difference to the clip is constant in time.
+        start = min(range(feats.shape[1] - 31),
+                    key=lambda k: (w - feats[:, k : k + 32]).std(axis=1).sum())
+        d = (w - feats[:, start : start + 32]) * norm.std["body"][:, None]
+        assert np.allclose(d[:7], 0, atol=1e-5)  # root terms untouched
+        assert np.allclose(d[7:], d[7:, :1], atol=1e-5)  # one offset per joint and window
+        shifts.append(d[7:, 0])
+    assert 0.05 < np.std(shifts) < 0.2
+
+
+def test_fewer_levels_of_codes_decode_as_the_coarse_levels(clips):
+    torch.manual_seed(0)
+    model = MotionTokenizer(TINY, fit_normalizer(clips))
+    codes = model.encode(clips[0])
+    coarse = {p: c[:2] for p, c in codes.items()}
+    a = model.decode(coarse)
+    b = model.decode(codes, levels=2)
+    assert np.allclose(a.joint_pos, b.joint_pos)
+    too_many = {p: np.concatenate([c, c[:1]]) for p, c in codes.items()}
+    with pytest.raises(RVQError, match="5 levels"):
+        model.decode(too_many)
 
 
 def test_chunk_seams_do_not_change_the_output(clips):

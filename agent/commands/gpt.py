@@ -37,6 +37,8 @@ def train_gpt_cmd(
     minutes: float = typer.Option(0.0, help="Stop (and save) after this many minutes; 0: no limit."),
     threads: int = typer.Option(1),
     cache: Path = typer.Option(Path("runs/gpt_cache"), help="Token cache (keyed by RVQ+corpus)."),
+    levels: int = typer.Option(4, help="Residual levels it predicts (the tokenizer's first N; "
+                               "finer levels of a deeper tokenizer are left out)."),
 ) -> None:
     """Train the Motion-GPT (resumable; checkpoint, best, log and loss plot next to OUT)."""
     import torch
@@ -48,8 +50,11 @@ def train_gpt_cmd(
     torch.set_num_threads(threads)
     corpus = _corpus(data)
     tok, tok_meta = MotionTokenizer.load(rvq)
+    if not 1 <= levels <= tok.cfg.levels:
+        raise UserError(f"--levels must be 1..{tok.cfg.levels} (the tokenizer's), got {levels}")
+    model_cfg = GPTConfig(levels=levels)
     console.print(f"tokenizing {corpus} (cached in {cache}) ...")
-    tokens = tokenize_corpus(corpus, tok, GPTConfig(), cache)
+    tokens = tokenize_corpus(corpus, tok, model_cfg, cache)
     train_steps = tokens.splits["train"].steps
     console.print(f"{train_steps} training token steps ({train_steps * 0.08 / 60:.1f} min), "
                   f"RVQ-VAE {tokens.rvq_hash} (step {tok_meta.get('step')})")  # fmt: skip
@@ -65,7 +70,7 @@ def train_gpt_cmd(
             bar.update(task, completed=rec["step"],
                        info=f"loss {rec['loss']:.3f} val {last_val[0]:.3f}")  # fmt: skip
 
-        train_gpt(tokens, out, tok_meta, cfg, progress=progress,
+        train_gpt(tokens, out, tok_meta, cfg, model_cfg, progress=progress,
                   sources=f"corpus {data} ({corpus.kind}, {corpus.data_hash[:16]})")  # fmt: skip
     console.print(f"done: {out} (best validation: {out.with_suffix('.best.safetensors')})")
 

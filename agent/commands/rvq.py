@@ -70,6 +70,10 @@ def train_rvq_cmd(
                                      "mocap (G1 Moves and --motions); the rest from the corpus "
                                      "and the library, by length."),
     mirror: bool = typer.Option(True, help="Mirror half the windows left-right."),
+    speeds: str = typer.Option("", help="Comma-separated playback speeds each motion is also "
+                               "trained at (time-warped), e.g. 0.8,1.25."),
+    pose_jitter: float = typer.Option(0.0, help="Std (rad) of a random constant offset added "
+                                      "to the joints of each training window."),
 ) -> None:
     """Train the RVQ-VAE (resumable; checkpoint, log and loss plot next to OUT)."""
     import torch
@@ -98,7 +102,16 @@ def train_rvq_cmd(
         sources.append("user clips")
     if not real and not scripted:
         raise UserError("no training motion: pass --data, --motions or --g1-moves")
-    cfg = RVQTrainConfig(steps=steps, batch=batch, mirror=mirror)
+    try:
+        speed_list = tuple(float(x) for x in speeds.split(",") if x.strip())
+    except ValueError:
+        raise UserError(f"--speeds must be comma-separated numbers, got {speeds!r}") from None
+    if any(v <= 0 for v in speed_list):
+        raise UserError(f"--speeds must be > 0, got {speeds!r}")
+    if pose_jitter < 0:
+        raise UserError(f"--pose-jitter must be >= 0, got {pose_jitter}")
+    cfg = RVQTrainConfig(steps=steps, batch=batch, mirror=mirror, speeds=speed_list,
+                         pose_jitter=pose_jitter)
     # Windows never come from clips shorter than one, so they must not count in the shares.
     real = [m for m in real if m.num_frames >= cfg.window]
     scripted = [m for m in scripted if m.num_frames >= cfg.window]
