@@ -7,20 +7,21 @@ the model reads
   inside the 80 ms survives the pooling), projected per step and concatenated over the
   `lookahead` (240 ms) window: a stroke that peaks on an accent starts before it, so the model
   must hear the accent coming,
-- the motion tokens of step t-1: all 2 parts x 4 residual levels, their embeddings summed
-  (a learned start vector where nothing came before),
+- the motion tokens of step t-1: 2 parts x `levels` residual levels (6 of the tokenizer's
+  12: the finer ones add under 0.01 rad on the corpus and would double the heads), their
+  embeddings summed (a learned start vector where nothing came before),
 - a learned position inside the attention window,
 and a GPT-2 style causal transformer (pre-norm blocks, learned positions) turns that into a
-hidden state h_t. The 8 codes of step t are then read out by one small head per (part, level),
+hidden state h_t. The 12 codes of step t are then read out by one small head per (part, level),
 in the chain body0, arms0, body1, arms1, ... : each head sees h_t plus the embeddings of the
 codes already chosen at step t, so a finer residual level is conditioned on the coarse code it
 refines (and the arms on the body). Only the coarse step is autoregressive through the
 transformer; the finer levels cost one MLP each.
 
 Why per-level heads rather than the paper's per-level models (one GPT-2 per residual level):
-- speed: one transformer pass per step instead of four keeps generation far above 50x real time
+- speed: one transformer pass per step instead of six keeps generation above 50x real time
   on one CPU thread (the chat agent generates while it speaks),
-- data: the bootstrap corpus is about 48 minutes (36 k token steps); four separate models would
+- data: the bootstrap corpus is about 48 minutes (36 k token steps); six separate models would
   each have to learn the audio-to-rhythm mapping from the same few steps, while the heads share
   it and only learn the residual detail,
 - consistency: a finer code is chosen knowing the coarse code it corrects, which independent
@@ -80,7 +81,9 @@ class GPTConfig:
     head_rank: int = 64  # each head's bottleneck before its 512 logits (the RVQ's code width)
     lookahead: int = 3  # steps of future audio a step sees (240 ms: a stroke is prepared early)
     audio_rank: int = 64  # per-step audio projection before the lookahead window
-    levels: int = 4
+    # The tokenizer's first 6 of 12 levels: they reconstruct the corpus test split to 0.011
+    # rad (all 12: 0.003), and 12 heads instead of 24 keep generation above 50x real time.
+    levels: int = 6
     codes: int = 512
     dropout: float = 0.15
 

@@ -39,7 +39,7 @@ from gesture.motion_gpt import (
     save_gpt,
     tokenizer_hash,
 )
-from gesture.rvq import MotionTokenizer
+from gesture.rvq import PARTS, MotionTokenizer
 
 CACHE_DIR = Path("runs/gpt_cache")
 
@@ -194,6 +194,14 @@ def head_losses(logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tenso
     return per_head.mean(), per_head
 
 
+def data_levels(data: TokenData) -> int | None:
+    """Residual levels per part in tokenized data (None when it holds no take)."""
+    for split in data.splits.values():
+        if split.codes:
+            return split.codes[0].shape[1] // len(PARTS)
+    return None
+
+
 def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = GPTTrainConfig(),
               model_cfg: GPTConfig = GPTConfig(), progress=None, sources: str = ""
               ) -> MotionGPT:  # fmt: skip
@@ -209,9 +217,10 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
         if meta.get("rvq_hash") != data.rvq_hash:
             raise GPTError(f"{out} was trained against RVQ-VAE {meta.get('rvq_hash')}, this data "
                            f"is tokenized by {data.rvq_hash}; use a new -o")  # fmt: skip
-        if model.cfg.levels != model_cfg.levels:
-            raise GPTError(f"{out} predicts {model.cfg.levels} levels, not {model_cfg.levels}; "
-                           "pass its --levels or use a new -o")  # fmt: skip
+        given = data_levels(data)
+        if given is not None and given != model.cfg.levels:
+            raise GPTError(f"{out} predicts {model.cfg.levels} levels but the data is tokenized "
+                           f"to {given}; pass its --levels or use a new -o")  # fmt: skip
         step, best = int(meta.get("step", 0)), float(meta.get("best_val", float("inf")))
         data.audio_norm = norm
         _trim_log(log_path, step)

@@ -39,11 +39,13 @@ class RVQTrainConfig:
     mirror: bool = True  # half the windows left-right mirrored
     # Each motion is also seen played faster and slower (time-warped, then resampled to
     # 50 fps), so held-out moves at tempos the training clips lack still land near codes.
-    speeds: tuple[float, ...] = ()
+    speeds: tuple[float, ...] = (0.75, 1.33)
     # Std (rad) of a constant offset added to every joint of a window: held-out real moves
     # reach poses the training clips never hold (M_Move8's left hip roll is outside the
     # training clips' 0.5-99.5 % range for 38 % of its frames), and the codes must cover them.
-    pose_jitter: float = 0.0
+    # 0.05 rad: 0.1 lowered held-out error as much but left the corpus's standing robot a few
+    # coarse codes (its 4-level error 0.031 rad against 0.018).
+    pose_jitter: float = 0.05
 
 
 def motion_sources(g1_moves: Path | None, held_out: bool) -> list[G1Motion]:
@@ -284,6 +286,7 @@ def evaluate(model: MotionTokenizer, motions: list[G1Motion]) -> dict:
     root_sq = 0.0
     frames = 0
     counts = {p: np.zeros((model.cfg.levels, model.cfg.codes)) for p in PARTS}
+    level_sq = np.zeros((model.cfg.levels, 29))
     t_motion, t_wall = 0.0, 0.0
     per_clip: dict[str, float] = {}
     for k, m in enumerate(motions):
@@ -299,6 +302,12 @@ def evaluate(model: MotionTokenizer, motions: list[G1Motion]) -> dict:
         name = f"{name} ({k})" if name in per_clip else name
         per_clip[name] = round(float(np.sqrt(clip_sq / m.num_frames).mean()), 5)
         root_sq += float(((rec.root_pos[:, 2] - m.root_pos[:, 2]) ** 2).sum())
+        # What a model that speaks only the first k levels gets (not timed).
+        for k in range(1, model.cfg.levels):
+            coarse = model.decode(codes, levels=k, frames=m.num_frames, start_pos=m.root_pos[0],
+                                  start_quat=m.root_quat[0])  # fmt: skip
+            level_sq[k - 1] += ((coarse.joint_pos - m.joint_pos) ** 2).sum(0)
+        level_sq[-1] += clip_sq
         frames += m.num_frames
         for p in PARTS:
             for lv in range(model.cfg.levels):
@@ -321,6 +330,7 @@ def evaluate(model: MotionTokenizer, motions: list[G1Motion]) -> dict:
         "rmse_mean": round(float(rmse.mean()), 5),
         "rmse_per_joint": {n: round(float(v), 5) for n, v in zip(G1_JOINTS, rmse)},
         "rmse_per_clip": per_clip,  # the same mean over joints, clip by clip
+        "rmse_by_levels": [round(float(v), 5) for v in np.sqrt(level_sq / frames).mean(1)],
         "root_height_rmse": round(float(np.sqrt(root_sq / frames)), 5),
         "perplexity_per_level": [round(x, 1) for x in ppl],
         "perplexity_per_part": {p: [round(x, 1) for x in ppl_part[p]] for p in PARTS},

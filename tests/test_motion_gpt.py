@@ -287,6 +287,11 @@ def test_trainer_caches_tokens_resumes_and_plots(tmp_path, tok):
         train_gpt(data, out, {"step": 3}, GPTTrainConfig(steps=40, batch=4, eval_every=10,
                                                          warmup=5), progress=press_ctrl_c)
     assert json.loads(out.with_suffix(".json").read_text())["step"] == 33
+    from dataclasses import replace
+
+    coarse = tokenize_corpus(corpus, tok, replace(TINY, levels=2), tmp_path / "cache")
+    with pytest.raises(GPTError, match="predicts 4 levels but the data is tokenized to 2"):
+        train_gpt(coarse, out, {}, GPTTrainConfig(steps=40, batch=4))
     data.rvq_hash = "another"
     with pytest.raises(GPTError, match="trained against RVQ-VAE"):
         train_gpt(data, out, {}, GPTTrainConfig(steps=40, batch=4))

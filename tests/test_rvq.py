@@ -69,6 +69,10 @@ def test_tiny_model_overfits_one_clip_and_levels_refine_it(tmp_path, clips):
         errs.append(float(np.sqrt(((rec.joint_pos - one[0].joint_pos) ** 2).mean())))
     assert all(b <= a + 1e-4 for a, b in zip(errs, errs[1:])), errs
     metrics = evaluate(model, one)
+    assert np.allclose(metrics["rmse_by_levels"], [np.sqrt(np.mean(
+        (model.reconstruct(one[0], levels=k).joint_pos - one[0].joint_pos) ** 2, 0)).mean()
+        for k in range(1, 5)], atol=1e-5)  # fmt: skip
+    assert metrics["rmse_by_levels"][-1] == pytest.approx(metrics["rmse_mean"], abs=1e-5)
     assert set(metrics) >= {"rmse_mean", "rmse_per_joint", "perplexity_per_level",
                             "dead_codes_pct", "rtf", "root_height_rmse", "rmse_per_clip"}
     # One clip: its own figure is the mean figure.

@@ -37,7 +37,7 @@ def train_gpt_cmd(
     minutes: float = typer.Option(0.0, help="Stop (and save) after this many minutes; 0: no limit."),
     threads: int = typer.Option(1),
     cache: Path = typer.Option(Path("runs/gpt_cache"), help="Token cache (keyed by RVQ+corpus)."),
-    levels: int = typer.Option(4, help="Residual levels it predicts (the tokenizer's first N; "
+    levels: int = typer.Option(6, help="Residual levels it predicts (the tokenizer's first N; "
                                "finer levels of a deeper tokenizer are left out)."),
 ) -> None:
     """Train the Motion-GPT (resumable; checkpoint, best, log and loss plot next to OUT)."""

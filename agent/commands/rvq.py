@@ -65,15 +65,17 @@ def train_rvq_cmd(
     width: int | None = typer.Option(None, help="Channels of the convolutions (speed goes as "
                                      "1/width^2; default: RVQConfig's)."),
     code_dim: int | None = typer.Option(None, help="Dimension of each code."),
-    levels: int | None = typer.Option(None, help="Residual quantizer levels."),
+    levels: int | None = typer.Option(None, help="Residual quantizer levels (default: "
+                                      "RVQConfig's, 12)."),
     real_share: float = typer.Option(0.5, help="Share of training windows drawn from real "
                                      "mocap (G1 Moves and --motions); the rest from the corpus "
                                      "and the library, by length."),
     mirror: bool = typer.Option(True, help="Mirror half the windows left-right."),
-    speeds: str = typer.Option("", help="Comma-separated playback speeds each motion is also "
-                               "trained at (time-warped), e.g. 0.8,1.25."),
-    pose_jitter: float = typer.Option(0.0, help="Std (rad) of a random constant offset added "
+    speeds: str = typer.Option("0.75,1.33", help="Comma-separated playback speeds each motion "
+                               "is also trained at (time-warped); '' for none."),
+    pose_jitter: float = typer.Option(0.05, help="Std (rad) of a random constant offset added "
                                       "to the joints of each training window."),
+    seed: int = typer.Option(0, help="Seeds the weights and the window draws."),
 ) -> None:
     """Train the RVQ-VAE (resumable; checkpoint, log and loss plot next to OUT)."""
     import torch
@@ -111,7 +113,7 @@ def train_rvq_cmd(
     if pose_jitter < 0:
         raise UserError(f"--pose-jitter must be >= 0, got {pose_jitter}")
     cfg = RVQTrainConfig(steps=steps, batch=batch, mirror=mirror, speeds=speed_list,
-                         pose_jitter=pose_jitter)
+                         pose_jitter=pose_jitter, seed=seed)
     # Windows never come from clips shorter than one, so they must not count in the shares.
     real = [m for m in real if m.num_frames >= cfg.window]
     scripted = [m for m in scripted if m.num_frames >= cfg.window]
