@@ -57,8 +57,11 @@ class TrainConfig:
     lr_max: float = 1e-3
     # The KL-adaptive step size aims at this KL per update, against samples. In the fourth
     # stage the policy left its stance slowly (left knee offset 0.074 -> 0.067 rad over 3.3 M
-    # samples) with the step size at its floor, so the target is raised there.
-    kl_target: tuple[tuple[int, float], ...] = ((39_500_000, 0.01), (40_500_000, 0.03))
+    # samples) with the step size at its floor, so the target is raised there. From 51 M the
+    # policy stopped improving and snapshots a million samples apart differed by up to three
+    # held-out falls, so a fifth stage anneals the step (and the exploration, below).
+    kl_target: tuple[tuple[int, float], ...] = ((39_500_000, 0.01), (40_500_000, 0.03),
+                                                (51_000_000, 0.03), (52_000_000, 0.004))
     entropy: float = 0.002
     value_coef: float = 1.0
     max_grad_norm: float = 1.0
@@ -92,7 +95,8 @@ class TrainConfig:
     # sharpening stage: at std 0.3 the servo targets jittered by up to 0.1 rad, five times the
     # precision the sharp kernels ask for, and the learned std did not come down by itself.
     action_std_cap: tuple[tuple[int, float], ...] = ((15_000_000, 0.35), (24_000_000, 0.1),
-                                                     (27_000_000, 0.1), (36_000_000, 0.05))
+                                                     (27_000_000, 0.1), (36_000_000, 0.05),
+                                                     (51_000_000, 0.05), (52_000_000, 0.03))
     checkpoint_minutes: float = 5.0
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
