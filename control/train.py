@@ -58,10 +58,11 @@ class TrainConfig:
     # The KL-adaptive step size aims at this KL per update, against samples. In the fourth
     # stage the policy left its stance slowly (left knee offset 0.074 -> 0.067 rad over 3.3 M
     # samples) with the step size at its floor, so the target is raised there. From 51 M the
-    # policy stopped improving and snapshots a million samples apart differed by up to three
-    # held-out falls, so a fifth stage anneals the step (and the exploration, below).
-    kl_target: tuple[tuple[int, float], ...] = ((39_500_000, 0.01), (40_500_000, 0.03),
-                                                (51_000_000, 0.03), (52_000_000, 0.004))
+    # policy stopped improving; annealing from there (KL target 0.03 -> 0.004 and std cap 0.05
+    # -> 0.03 over 51-52 M, session 7) did not help either: over 58.6 M samples, four snapshots
+    # fell on 1-2 of the 51 held-out clips (51.0 M: 1), randomized 2-3 (51.0 M: 1), with joint
+    # RMSE 0.028-0.029 (0.028). The shipped policy stops at 51.0 M.
+    kl_target: tuple[tuple[int, float], ...] = ((39_500_000, 0.01), (40_500_000, 0.03))
     entropy: float = 0.002
     value_coef: float = 1.0
     max_grad_norm: float = 1.0
@@ -95,8 +96,7 @@ class TrainConfig:
     # sharpening stage: at std 0.3 the servo targets jittered by up to 0.1 rad, five times the
     # precision the sharp kernels ask for, and the learned std did not come down by itself.
     action_std_cap: tuple[tuple[int, float], ...] = ((15_000_000, 0.35), (24_000_000, 0.1),
-                                                     (27_000_000, 0.1), (36_000_000, 0.05),
-                                                     (51_000_000, 0.05), (52_000_000, 0.03))
+                                                     (27_000_000, 0.1), (36_000_000, 0.05))
     checkpoint_minutes: float = 5.0
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
