@@ -118,8 +118,9 @@ class RVQConfig:
     # nearest-code search costs a quarter of what 64 cost.
     width: int = 64
     code_dim: int = 16
-    # 12 levels: on held-out G1 Moves, 4 levels left 0.055 rad, 8 0.041 and 12 0.034 (with the
-    # trainer's pose jitter: 0.027); a Motion-GPT speaks only the coarse ones (GPTConfig).
+    # 12 levels: on held-out G1 Moves, 4 levels left 0.055 rad; with speed augmentation 8 left
+    # 0.041 and 12 0.034 (and the trainer's pose jitter: 0.027); a Motion-GPT speaks only the
+    # coarse ones (GPTConfig).
     levels: int = 12
     codes: int = 512
     res_blocks: int = 2

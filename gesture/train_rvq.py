@@ -85,7 +85,7 @@ class WindowSampler:
         if len(weights) != len(motions):
             raise ValueError(f"{len(weights)} weights for {len(motions)} motions")
         if speeds:
-            # A speed variant takes the weight share of its motion, split with the original.
+            # A speed variant draws with its motion's per-frame weight (its share grows with it).
             variants = [(time_warped(m, v), w) for m, w in zip(motions, weights) for v in speeds]
             motions = list(motions) + [m for m, _ in variants]
             weights = list(weights) + [w for _, w in variants]
@@ -232,9 +232,17 @@ def _check_resume(out: Path, meta: dict, cfg: RVQTrainConfig, model_cfg: RVQConf
     saved = meta.get("rvq_config", {})
     changed = [f"{k} {saved.get(k)} -> {getattr(model_cfg, k)}" for k in _ARCHITECTURE
                if saved.get(k, getattr(RVQConfig, k)) != getattr(model_cfg, k)]  # fmt: skip
-    was_mirrored = bool(meta.get("train_config", {}).get("mirror", False))
+    saved_train = meta.get("train_config", {})
+    was_mirrored = bool(saved_train.get("mirror", False))
     if was_mirrored != cfg.mirror:
         changed.append(f"mirror {was_mirrored} -> {cfg.mirror}")
+    # Augmentation changes what the windows look like: not silently mid-run either.
+    was_speeds = tuple(float(v) for v in saved_train.get("speeds", ()))
+    if was_speeds != tuple(cfg.speeds):
+        changed.append(f"speeds {was_speeds} -> {tuple(cfg.speeds)}")
+    was_jitter = float(saved_train.get("pose_jitter", 0.0))
+    if was_jitter != cfg.pose_jitter:
+        changed.append(f"pose_jitter {was_jitter} -> {cfg.pose_jitter}")
     if changed:
         raise RVQError(f"{out} was trained with other settings ({'; '.join(changed)}); "
                        "pass those settings to resume it, or another -o to start afresh")  # fmt: skip
@@ -303,10 +311,10 @@ def evaluate(model: MotionTokenizer, motions: list[G1Motion]) -> dict:
         per_clip[name] = round(float(np.sqrt(clip_sq / m.num_frames).mean()), 5)
         root_sq += float(((rec.root_pos[:, 2] - m.root_pos[:, 2]) ** 2).sum())
         # What a model that speaks only the first k levels gets (not timed).
-        for k in range(1, model.cfg.levels):
-            coarse = model.decode(codes, levels=k, frames=m.num_frames, start_pos=m.root_pos[0],
+        for lv in range(1, model.cfg.levels):
+            coarse = model.decode(codes, levels=lv, frames=m.num_frames, start_pos=m.root_pos[0],
                                   start_quat=m.root_quat[0])  # fmt: skip
-            level_sq[k - 1] += ((coarse.joint_pos - m.joint_pos) ** 2).sum(0)
+            level_sq[lv - 1] += ((coarse.joint_pos - m.joint_pos) ** 2).sum(0)
         level_sq[-1] += clip_sq
         frames += m.num_frames
         for p in PARTS:

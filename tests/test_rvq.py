@@ -162,6 +162,10 @@ def test_sampler_adds_speed_variants_with_their_motions_weight(clips):
     assert len(s.feats) == 9
     drawn = {int(k) for k in s.rng.choice(len(s.feats), size=200, p=s.p)}
     assert drawn == {0, 3, 4}  # clip 0 and its 0.5x and 2x versions
+    # A variant draws with its motion's per-frame weight: in proportion to its frames.
+    frames = [len(f["body"]) for f in s.feats]
+    assert s.p[3] / s.p[0] == pytest.approx(frames[3] / frames[0])
+    assert s.p[4] / s.p[0] == pytest.approx(frames[4] / frames[0])
     slow = motion_features(time_warped(clips[0], 0.5))["arms"]
     assert np.allclose(s.feats[3]["arms"], norm.norm("arms", slow))
 
@@ -181,6 +185,14 @@ def test_pose_jitter_shifts_each_windows_joints_by_a_constant(clips):
         assert np.allclose(d[7:], d[7:, :1], atol=1e-5)  # one offset per joint and window
         shifts.append(d[7:, 0])
     assert 0.05 < np.std(shifts) < 0.2
+    # The arms: every column is a joint, each shifted by one constant per window.
+    arms = s.batch(5)["arms"].numpy()
+    feats = s.feats[0]["arms"].T
+    for w in arms:
+        start = min(range(feats.shape[1] - 31),
+                    key=lambda k: (w - feats[:, k : k + 32]).std(axis=1).sum())
+        d = (w - feats[:, start : start + 32]) * norm.std["arms"][:, None]
+        assert np.allclose(d, d[:, :1], atol=1e-5) and np.abs(d[:, 0]).max() > 1e-3
 
 
 def test_fewer_levels_of_codes_decode_as_the_coarse_levels(clips):
@@ -222,6 +234,10 @@ def test_resuming_with_other_settings_is_refused(tmp_path, clips):
     train_rvq(clips, out, cfg, model_cfg=TINY)
     with pytest.raises(RVQError, match="mirror False -> True"):
         train_rvq(clips, out, replace(cfg, steps=4, mirror=True), model_cfg=TINY)
+    with pytest.raises(RVQError, match=r"speeds \(0.75, 1.33\) -> \(\)"):
+        train_rvq(clips, out, replace(cfg, steps=4, speeds=()), model_cfg=TINY)
+    with pytest.raises(RVQError, match="pose_jitter 0.05 -> 0.1"):
+        train_rvq(clips, out, replace(cfg, steps=4, pose_jitter=0.1), model_cfg=TINY)
     with pytest.raises(RVQError, match="width 32 -> 48"):
         train_rvq(clips, out, replace(cfg, steps=4), model_cfg=replace(TINY, width=48))
     resumed = train_rvq(clips, out, replace(cfg, steps=4), model_cfg=TINY)
@@ -239,3 +255,18 @@ def test_train_rvq_rejects_a_share_outside_zero_to_one(monkeypatch, capsys, tmp_
         cli.main()
     assert exc.value.code == 2 and "--real-share" in capsys.readouterr().err
     assert not (tmp_path / "r.safetensors").exists()
+
+
+@pytest.mark.parametrize("args, message", [(["--speeds", "1.2,x"], "--speeds"),
+                                           (["--speeds", "nan"], "--speeds"),
+                                           (["--pose-jitter", "-0.1"], "--pose-jitter")])
+def test_train_rvq_rejects_bad_augmentation(monkeypatch, capsys, tmp_path, args, message):
+    import sys
+
+    from agent import cli
+
+    monkeypatch.setattr(sys, "argv", ["g1talk", "train", "rvq", *args,
+                                      "-o", str(tmp_path / "r.safetensors")])  # fmt: skip
+    with pytest.raises(SystemExit) as exc:
+        cli.main()
+    assert exc.value.code == 2 and message in capsys.readouterr().err

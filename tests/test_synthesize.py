@@ -145,3 +145,27 @@ def test_empty_piece_gives_no_motion_and_no_error(synth):
     turn = synth.turn()
     out = turn.add_audio("", np.zeros(0, np.float32), 22050, [], 0.0)
     assert out.motion is None and out.events == []
+
+
+def test_beats_of_a_gpt_speaking_fewer_levels_join_the_rest_codes(library, tokenizer, speech,
+                                                                  tmp_path, monkeypatch):  # fmt: skip
+    """The rest-pose codes that pad a turn keep the beat stream's levels (2 of the 12 here)."""
+    import torch
+
+    from gesture.audio_features import FEATURE_DIM, FeatureNormalizer
+    from gesture.motion_gpt import BeatGenerator, GPTConfig, MotionGPT
+
+    monkeypatch.setenv(R.CACHE_ENV, str(tmp_path))
+    torch.manual_seed(0)
+    cfg = GPTConfig(layers=1, width=32, heads=2, window=8, keep=4, head_rank=8, levels=2,
+                    codes=tokenizer.cfg.codes, dropout=0.0)  # fmt: skip
+    norm = FeatureNormalizer(np.zeros(FEATURE_DIM, np.float32), np.ones(FEATURE_DIM, np.float32), 1)
+    gen = BeatGenerator(MotionGPT(cfg).eval(), norm, tokenizer)
+    synth = GestureSynthesizer(library, tokenizer=tokenizer, beat_generator=gen)
+    assert synth.beats and synth._rest_codes["arms"].shape[0] == 2
+    turn = synth.turn()
+    pieces = [turn.add(chunk) for chunk in speech]
+    end = turn.finish()  # pads with rest codes past the speech
+    m = concat_motions([p.motion for p in pieces] + [end.motion])
+    assert m.num_frames > sum(c.duration for c in speech) * FPS
+    assert turn._codes["arms"].shape[0] == 2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 from pathlib import Path
 
@@ -108,7 +109,7 @@ def train_rvq_cmd(
         speed_list = tuple(float(x) for x in speeds.split(",") if x.strip())
     except ValueError:
         raise UserError(f"--speeds must be comma-separated numbers, got {speeds!r}") from None
-    if any(v <= 0 for v in speed_list):
+    if not all(math.isfinite(v) and v > 0 for v in speed_list):
         raise UserError(f"--speeds must be > 0, got {speeds!r}")
     if pose_jitter < 0:
         raise UserError(f"--pose-jitter must be >= 0, got {pose_jitter}")
