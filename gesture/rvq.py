@@ -34,7 +34,10 @@ from gesture.motion import (
 
 DOWNSAMPLE = 4
 PARTS = ("body", "arms")
-BODY_DIM = 1 + 3 + 1 + 2 + len(LEG_JOINTS) + len(WAIST_JOINTS)
+# The body part's first columns are the root terms (height, heading-frame velocity, yaw rate,
+# tilt), the rest are joint angles: legs, then waist.
+ROOT_DIM = 1 + 3 + 1 + 2
+BODY_DIM = ROOT_DIM + len(LEG_JOINTS) + len(WAIST_JOINTS)
 ARMS_DIM = len(ARM_JOINTS)
 CHECKPOINT = Path(__file__).parent / "checkpoints" / "rvq.safetensors"
 
@@ -81,6 +84,14 @@ def motion_features(m: G1Motion) -> dict[str, np.ndarray]:
     return {"body": body.astype(np.float32), "arms": arms.astype(np.float32)}
 
 
+def joint_columns(part: str) -> np.ndarray:
+    """1 for the feature columns of `part` that are joint angles, 0 for the root terms."""
+    cols = np.ones(BODY_DIM if part == "body" else ARMS_DIM, np.float32)
+    if part == "body":
+        cols[:ROOT_DIM] = 0.0
+    return cols
+
+
 def features_to_motion(body: np.ndarray, arms: np.ndarray, fps: float = REFERENCE_FPS,
                        start_pos: np.ndarray | None = None,
                        start_quat: np.ndarray | None = None) -> G1Motion:  # fmt: skip
@@ -102,8 +113,8 @@ def features_to_motion(body: np.ndarray, arms: np.ndarray, fps: float = REFERENC
     tilt = rotvec_to_quat(np.concatenate([body[:, 5:7], np.zeros((t, 1))], axis=1))
     quat = quat_mul(head, tilt)
     q = np.zeros((t, 29))
-    q[:, list(LEG_JOINTS)] = body[:, 7 : 7 + len(LEG_JOINTS)]
-    q[:, list(WAIST_JOINTS)] = body[:, 7 + len(LEG_JOINTS) :]
+    q[:, list(LEG_JOINTS)] = body[:, ROOT_DIM : ROOT_DIM + len(LEG_JOINTS)]
+    q[:, list(WAIST_JOINTS)] = body[:, ROOT_DIM + len(LEG_JOINTS) :]
     q[:, list(ARM_JOINTS)] = arms
     return G1Motion(fps, pos, quat, q, source="rvq")
 

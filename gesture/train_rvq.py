@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -20,10 +21,9 @@ import numpy as np
 import torch
 
 from control.graceful import StopOnSignal
-from control.joints import LEG_JOINTS, WAIST_JOINTS
 from gesture.motion import REFERENCE_FPS, G1Motion
-from gesture.rvq import ARMS_DIM, BODY_DIM, PARTS, MotionTokenizer, Normalizer, RVQConfig, RVQError, motion_features
-from gesture.rvq import reconstruction_losses
+from gesture.rvq import PARTS, MotionTokenizer, Normalizer, RVQConfig, RVQError, joint_columns
+from gesture.rvq import motion_features, reconstruction_losses
 
 
 @dataclass
@@ -79,7 +79,8 @@ class WindowSampler:
         self.window = window
         self.mirror = mirror
         # The offset in normalized units, per feature column (zero outside joint angles).
-        self.jitter = {p: pose_jitter * joint_columns(p) / normalizer.std[p] for p in PARTS}
+        self.jitter = ({p: pose_jitter * joint_columns(p) / normalizer.std[p] for p in PARTS}
+                       if pose_jitter > 0 else None)  # fmt: skip
         self.rng = np.random.default_rng(seed)
         weights = [1.0] * len(motions) if weights is None else list(weights)
         if len(weights) != len(motions):
@@ -110,24 +111,16 @@ class WindowSampler:
             s = self.rng.integers(0, len(f["body"]) - self.window + 1)
             for p in PARTS:
                 w = f[p][s : s + self.window]
-                if self.jitter[p].any():
+                if self.jitter is not None:
                     w = w + self.jitter[p] * self.rng.normal(size=self.jitter[p].shape)
                 out[p].append(w.T)
         return {p: torch.from_numpy(np.stack(v).astype(np.float32)) for p, v in out.items()}
 
 
-def joint_columns(part: str) -> np.ndarray:
-    """1 for the feature columns of `part` that are joint angles, 0 for the root terms."""
-    cols = np.ones(BODY_DIM if part == "body" else ARMS_DIM, np.float32)
-    if part == "body":
-        cols[: BODY_DIM - len(LEG_JOINTS) - len(WAIST_JOINTS)] = 0.0
-    return cols
-
-
 def time_warped(m: G1Motion, speed: float) -> G1Motion:
     """`m` played `speed` times as fast, at its own frame rate (root velocities scale too)."""
-    if speed <= 0:
-        raise ValueError(f"speed must be > 0, got {speed}")
+    if not (math.isfinite(speed) and speed > 0):
+        raise ValueError(f"speed must be finite and > 0, got {speed}")
     fast = G1Motion(m.fps * speed, m.root_pos, m.root_quat, m.joint_pos, source=m.source)
     return fast.resample(m.fps)
 
@@ -232,17 +225,13 @@ def _check_resume(out: Path, meta: dict, cfg: RVQTrainConfig, model_cfg: RVQConf
     saved = meta.get("rvq_config", {})
     changed = [f"{k} {saved.get(k)} -> {getattr(model_cfg, k)}" for k in _ARCHITECTURE
                if saved.get(k, getattr(RVQConfig, k)) != getattr(model_cfg, k)]  # fmt: skip
+    # Nor what the windows look like (checkpoints from before a setting existed ran without it).
     saved_train = meta.get("train_config", {})
-    was_mirrored = bool(saved_train.get("mirror", False))
-    if was_mirrored != cfg.mirror:
-        changed.append(f"mirror {was_mirrored} -> {cfg.mirror}")
-    # Augmentation changes what the windows look like: not silently mid-run either.
-    was_speeds = tuple(float(v) for v in saved_train.get("speeds", ()))
-    if was_speeds != tuple(cfg.speeds):
-        changed.append(f"speeds {was_speeds} -> {tuple(cfg.speeds)}")
-    was_jitter = float(saved_train.get("pose_jitter", 0.0))
-    if was_jitter != cfg.pose_jitter:
-        changed.append(f"pose_jitter {was_jitter} -> {cfg.pose_jitter}")
+    for key, absent in (("mirror", False), ("speeds", ()), ("pose_jitter", 0.0)):
+        as_saved = type(absent)  # JSON gives lists for tuples
+        was, now = as_saved(saved_train.get(key, absent)), as_saved(getattr(cfg, key))
+        if was != now:
+            changed.append(f"{key} {was} -> {now}")
     if changed:
         raise RVQError(f"{out} was trained with other settings ({'; '.join(changed)}); "
                        "pass those settings to resume it, or another -o to start afresh")  # fmt: skip

@@ -170,6 +170,15 @@ def test_sampler_adds_speed_variants_with_their_motions_weight(clips):
     assert np.allclose(s.feats[3]["arms"], norm.norm("arms", slow))
 
 
+def _window_offset(w: np.ndarray, feats: np.ndarray) -> np.ndarray:
+    """A sampled window minus the clip's frames it came from: where the difference is constant
+    in time (normalized units, (D, window))."""
+    n = w.shape[1]
+    start = min(range(feats.shape[1] - n + 1),
+                key=lambda k: (w - feats[:, k : k + n]).std(axis=1).sum())
+    return w - feats[:, start : start + n]
+
+
 def test_pose_jitter_shifts_each_windows_joints_by_a_constant(clips):
     norm = fit_normalizer(clips)
     s = WindowSampler(clips[:1], 32, norm, seed=0, pose_jitter=0.1)
@@ -177,10 +186,7 @@ def test_pose_jitter_shifts_each_windows_joints_by_a_constant(clips):
     feats = s.feats[0]["body"].T
     shifts = []
     for w in body:
-        # The window's start: where its difference to the clip is constant in time.
-        start = min(range(feats.shape[1] - 31),
-                    key=lambda k: (w - feats[:, k : k + 32]).std(axis=1).sum())
-        d = (w - feats[:, start : start + 32]) * norm.std["body"][:, None]
+        d = _window_offset(w, feats) * norm.std["body"][:, None]
         assert np.allclose(d[:7], 0, atol=1e-5)  # root terms untouched
         assert np.allclose(d[7:], d[7:, :1], atol=1e-5)  # one offset per joint and window
         shifts.append(d[7:, 0])
@@ -189,9 +195,7 @@ def test_pose_jitter_shifts_each_windows_joints_by_a_constant(clips):
     arms = s.batch(5)["arms"].numpy()
     feats = s.feats[0]["arms"].T
     for w in arms:
-        start = min(range(feats.shape[1] - 31),
-                    key=lambda k: (w - feats[:, k : k + 32]).std(axis=1).sum())
-        d = (w - feats[:, start : start + 32]) * norm.std["arms"][:, None]
+        d = _window_offset(w, feats) * norm.std["arms"][:, None]
         assert np.allclose(d, d[:, :1], atol=1e-5) and np.abs(d[:, 0]).max() > 1e-3
 
 

@@ -85,8 +85,17 @@ def train_rvq_cmd(
     from gesture.rvq import RVQConfig
     from gesture.train_rvq import RVQTrainConfig, motion_sources, share_weights, train_rvq
 
+    # Options first: a bad one must not wait for all the motion to load.
     if not 0.0 <= real_share <= 1.0:
         raise UserError(f"--real-share must be in [0, 1], got {real_share}")
+    try:
+        speed_list = tuple(float(x) for x in speeds.split(",") if x.strip())
+    except ValueError:
+        raise UserError(f"--speeds must be comma-separated numbers, got {speeds!r}") from None
+    if not all(math.isfinite(v) and v > 0 for v in speed_list):
+        raise UserError(f"--speeds must be > 0, got {speeds!r}")
+    if pose_jitter < 0:
+        raise UserError(f"--pose-jitter must be >= 0, got {pose_jitter}")
     torch.set_num_threads(threads)
     real, scripted, sources = [], [], []
     if data is not None:
@@ -105,14 +114,6 @@ def train_rvq_cmd(
         sources.append("user clips")
     if not real and not scripted:
         raise UserError("no training motion: pass --data, --motions or --g1-moves")
-    try:
-        speed_list = tuple(float(x) for x in speeds.split(",") if x.strip())
-    except ValueError:
-        raise UserError(f"--speeds must be comma-separated numbers, got {speeds!r}") from None
-    if not all(math.isfinite(v) and v > 0 for v in speed_list):
-        raise UserError(f"--speeds must be > 0, got {speeds!r}")
-    if pose_jitter < 0:
-        raise UserError(f"--pose-jitter must be >= 0, got {pose_jitter}")
     cfg = RVQTrainConfig(steps=steps, batch=batch, mirror=mirror, speeds=speed_list,
                          pose_jitter=pose_jitter, seed=seed)
     # Windows never come from clips shorter than one, so they must not count in the shares.
