@@ -21,11 +21,17 @@ values are only comparable between checkpoints trained against the same RVQ-VAE.
   are onsets picked from the onset_strength feature column. BC = mean over motion beats of
   exp(-d^2 / (2 sigma^2)), d the distance to the nearest onset, sigma = 0.1 s. Closer to the
   ground truth's value (`bc_gt`) is better, not higher.
+- `bc_tokenized_gt`: BC of the ground truth encoded and decoded by the tokenizer at the levels
+  the generator speaks - what a generator that reproduced the recorded tokens exactly would
+  score, so the BC a token model can reach. The decoder does not hold a still arm still: on the
+  60-minute corpus's validation split its 6-level reconstruction has 865 arm-speed minima where
+  the recording has 585, the extra ones where the recorded arms move at about 0.03 rad/s, and
+  scores 0.670 against 0.752 (12 levels: 653 minima, 0.708).
 - `fgd_resampled_gt` (bootstrap corpora only): the per-take FGD of the take's motion composed
   again with other random draws from its own words, prominence and expressiveness
   (gesture.bootstrap.recompose_take) - what a perfect model of the corpus process scores, so
-  the floor under `fgd`. On the 60-minute corpus's test split it is 11.2 against a random
-  baseline of 21.3 (session 5's tokenizer): even a perfect model misses 0.5 x the baseline.
+  the floor under `fgd`. On the 60-minute corpus's test split it is 0.657 against a random
+  baseline of 1.28 (session 7's tokenizer): even a perfect model misses 0.5 x the baseline.
 - Diversity: windows of `DIVERSITY_WINDOW` token steps (2.56 s) are summarized by their mean
   latent; diversity is the mean L2 distance over all pairs of windows of the split.
 - Per-joint RMSE (the paper's Table 1): joint angles of generated vs ground-truth motion, frame
@@ -150,6 +156,14 @@ def _fit_length(z: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([z] * reps)[:n]
 
 
+def _tokenized(gen, motion):
+    """The motion through the generator's tokenizer, at the levels the generator speaks."""
+    codes = gen.tokenizer.encode(motion)
+    levels = gen.model.cfg.levels
+    return gen.tokenizer.decode({p: c[:levels] for p, c in codes.items()}, frames=motion.num_frames,
+                                start_pos=motion.root_pos[0], start_quat=motion.root_quat[0])
+
+
 def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0) -> dict:
     """All metrics of a BeatGenerator on one corpus split (see the module docstring)."""
     tok = gen.tokenizer
@@ -173,13 +187,13 @@ def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0) -> dict:
     base = [frechet_distance(_fit_length(takes[(i + 1) % len(takes)].gt_latent,
                                          len(t.gt_latent)), t.gt_latent)
             for i, t in enumerate(takes)]  # fmt: skip
-    bc_sum = {"gen": 0.0, "gt": 0.0}
-    bc_n = {"gen": 0, "gt": 0}
+    bc_sum = {"gen": 0.0, "gt": 0.0, "tokenized": 0.0}
+    bc_n = {"gen": 0, "gt": 0, "tokenized": 0}
     sq = np.zeros(len(G1_JOINTS))
     frames = 0
     for t in takes:
         onsets = audio_onsets(t.audio)
-        for kind, m in (("gen", t.gen), ("gt", t.gt)):
+        for kind, m in (("gen", t.gen), ("gt", t.gt), ("tokenized", _tokenized(gen, t.gt))):
             s, n = beat_consistency(motion_beats(m.joint_pos, m.fps), onsets)
             bc_sum[kind] += s
             bc_n[kind] += n
@@ -195,6 +209,7 @@ def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0) -> dict:
         "fgd_random_baseline": round(float(np.mean(base)), 4),
         "bc": round(bc_sum["gen"] / max(1, bc_n["gen"]), 4),
         "bc_gt": round(bc_sum["gt"] / max(1, bc_n["gt"]), 4),
+        "bc_tokenized_gt": round(bc_sum["tokenized"] / max(1, bc_n["tokenized"]), 4),
         "diversity": round(diversity([t.gen_latent for t in takes]), 4),
         "diversity_gt": round(diversity([t.gt_latent for t in takes]), 4),
         "rtf": round(t_motion / max(t_wall, 1e-9), 1),

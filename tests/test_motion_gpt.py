@@ -353,8 +353,9 @@ def test_cli_gesture_from_audio_and_bench(tmp_path, generator, tok):
     assert res.exit_code == 0, res.output
     metrics = json.loads(res.stdout.strip().splitlines()[-1])
     for key in ("rmse_mean", "rmse_per_joint", "fgd", "fgd_random_baseline", "bc", "bc_gt",
-                "diversity", "diversity_gt", "rtf"):
+                "bc_tokenized_gt", "diversity", "diversity_gt", "rtf"):
         assert key in metrics
+    assert 0.0 <= metrics["bc_tokenized_gt"] <= 1.0
     assert len(metrics["rmse_per_joint"]) == 29 and metrics["fgd"] >= 0
     res = runner.invoke(app, ["bench", "gpt", "--data", str(tmp_path / "c"), "--gpt", str(gpt),
                               "--rvq", str(rvq), "--seeds", "2", "--json"])  # fmt: skip

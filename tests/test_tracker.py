@@ -286,3 +286,7 @@ def test_bench_summary_pools_rmse_and_offset_over_frames():
     assert m["baseline_offset_per_joint"]["right_elbow"] == pytest.approx(0.015, abs=1e-6)
     assert m["fall_rate"] == 0.5 and m["policy_fell_on"] == ["b"] and m["push_survival"] == 0.5
     assert m["policy_ms"] == pytest.approx(0.4)
+    # Clip b ends in a fall for both, so only clip a is compared like for like.
+    assert m["both_upright_clips"] == 1 and m["randomized_both_upright_clips"] == 1
+    assert m["both_upright_rmse_mean"] == pytest.approx(0.03, abs=1e-6)
+    assert m["baseline_randomized_both_upright_rmse_mean"] == pytest.approx(0.03, abs=1e-6)

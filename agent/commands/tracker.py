@@ -292,7 +292,25 @@ def _summarize(results: list[dict], names: list[str]) -> dict:
         "baseline_push_survival": round(1.0 - push_baseline.fall_rate, 4),
         "policy_ms": round(float(np.mean([r["policy_ms"] for r in results])), 4),
         "policy_fell_on": fell_names[:20],
+        **_both_upright(results, "nominal", ""),
+        **_both_upright(results, "randomized", "randomized_"),
     }
+
+
+def _both_upright(results: list[dict], cond: str, prefix: str) -> dict:
+    """Policy and baseline RMSE on the clips neither controller fell on under `cond`.
+
+    A controller's RMSE counts its frames until it falls, so a baseline that falls early on a
+    hard clip is scored on the easy part only, and a policy that rides the clip out pays for
+    all of it; on the same clips the two are compared like for like."""
+    both = [r for r in results
+            if not r["conditions"][f"{cond}/policy"]["fell"]
+            and not r["conditions"][f"{cond}/baseline"]["fell"]]  # fmt: skip
+    out = {f"{prefix}both_upright_clips": len(both)}
+    for ctl, key in (("policy", f"{prefix}both_upright_rmse_mean"),
+                     ("baseline", f"baseline_{prefix}both_upright_rmse_mean")):  # fmt: skip
+        out[key] = round(float(_pool(both, f"{cond}/{ctl}").rmse.mean()), 5) if both else None
+    return out
 
 
 def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
