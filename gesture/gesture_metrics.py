@@ -158,10 +158,9 @@ def _fit_length(z: np.ndarray, n: int) -> np.ndarray:
 
 def _tokenized(gen, motion):
     """The motion through the generator's tokenizer, at the levels the generator speaks."""
-    codes = gen.tokenizer.encode(motion)
-    levels = gen.model.cfg.levels
-    return gen.tokenizer.decode({p: c[:levels] for p, c in codes.items()}, frames=motion.num_frames,
-                                start_pos=motion.root_pos[0], start_quat=motion.root_quat[0])
+    return gen.tokenizer.decode(gen.tokenizer.encode(motion), levels=gen.levels,
+                                frames=motion.num_frames, start_pos=motion.root_pos[0],
+                                start_quat=motion.root_quat[0])  # fmt: skip
 
 
 def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0) -> dict:

@@ -540,6 +540,11 @@ class BeatGenerator:
         check_tokenizer(model.cfg, meta, tokenizer, path)
         return cls(model, norm, tokenizer, meta)
 
+    @property
+    def levels(self) -> int:
+        """Residual levels of codes it predicts (the tokenizer's coarsest ones)."""
+        return self.model.cfg.levels
+
     def stream(self, seed: int = 0, temperature: float = 0.9, top_k: int = 50) -> BeatStream:
         return BeatStream(self, seed, temperature, top_k)
 
@@ -569,8 +574,8 @@ class BeatStream:
         self.temperature = float(temperature)
         self.top_k = int(top_k)
         self._state = generator.runner.new_state(seed)
-        levels = generator.model.cfg.levels
-        self.codes: dict[str, np.ndarray] = {p: np.zeros((levels, 0), np.int64) for p in PARTS}
+        self.codes: dict[str, np.ndarray] = {p: np.zeros((generator.levels, 0), np.int64)
+                                             for p in PARTS}  # fmt: skip
 
     def generate(self, audio_features: np.ndarray) -> dict[str, np.ndarray]:
         """Codes {"body","arms"}: (levels, ceil(T/4)) for the next (T, 440) piece of audio."""

@@ -137,7 +137,7 @@ class GestureSynthesizer:
         # Rest-pose tokens: the base motion when beats are off, and the padding of a turn.
         # Only as many levels as the beat stream speaks, so the two join in one code array.
         rest = rest_motion(2.0)
-        levels = (self.beat_generator.model.cfg.levels if self.beat_generator is not None
+        levels = (self.beat_generator.levels if self.beat_generator is not None
                   else tokenizer.cfg.levels)  # fmt: skip
         self._rest_codes = {p: c[:levels] for p, c in tokenizer.encode(rest).items()}
 
