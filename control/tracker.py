@@ -36,7 +36,8 @@ from torch import nn
 from control.baseline import BaselineController, ReferenceFrame
 from control.checkpoint_io import load_tensors, save_tensors
 from control.errors import UserError
-from control.joints import ARM_JOINTS, NUM_JOINTS, GainSet, gains, home_pose
+from control.joints import (ARM_JOINTS, MIRROR_INDEX, MIRROR_SIGN, NUM_JOINTS, GainSet, gains,
+                            home_pose)
 from control.rollout import FUTURE_OFFSETS  # reference frames ahead the policy sees
 from control.sim import G1Sim
 from gesture.motion import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
@@ -117,6 +118,39 @@ def observe(x: ObsInputs) -> np.ndarray:
     ).astype(np.float32)
 
 
+
+def _observation_mirror() -> tuple[np.ndarray, np.ndarray]:
+    """Index and sign that turn an observation into the one of the left-right mirrored robot
+    (reflection in the pelvis x-z plane): vectors flip y, rotation vectors and angular
+    velocities (pseudo-vectors) flip x and z, per-joint blocks swap sides with the joint signs
+    of G1Motion.mirrored."""
+    index, sign = list(range(12)), [1, -1, 1, -1, 1, -1, 1, -1, 1, -1, 1, -1]
+    for block in range((OBS_DIM - 12) // NUM_JOINTS):
+        start = 12 + block * NUM_JOINTS
+        index += [start + j for j in MIRROR_INDEX]
+        sign += list(MIRROR_SIGN)
+    return np.asarray(index), np.asarray(sign, np.float32)
+
+
+OBS_MIRROR_INDEX, OBS_MIRROR_SIGN = _observation_mirror()
+_ACTION_MIRROR_INDEX = np.asarray(MIRROR_INDEX)
+_ACTION_MIRROR_SIGN = np.asarray(MIRROR_SIGN, np.float32)
+
+
+def mirror_observation(obs):
+    """(..., OBS_DIM) numpy array or tensor -> the mirrored robot's observation."""
+    sign = OBS_MIRROR_SIGN if isinstance(obs, np.ndarray) else torch.from_numpy(OBS_MIRROR_SIGN)
+    return obs[..., OBS_MIRROR_INDEX] * sign
+
+
+def mirror_action(action):
+    """(..., 29) policy output -> the mirrored robot's (alpha is left-right symmetric and tanh
+    odd, so mirroring a mirrors the residual)."""
+    sign = (_ACTION_MIRROR_SIGN if isinstance(action, np.ndarray)
+            else torch.from_numpy(_ACTION_MIRROR_SIGN))  # fmt: skip
+    return action[..., _ACTION_MIRROR_INDEX] * sign
+
+
 # ----------------------------------------------------------------------------- networks
 
 
@@ -129,6 +163,11 @@ class PolicyConfig:
     action_dim: int = NUM_JOINTS
     gain_set: str = GainSet.ANY2TRACK.value
     arm_alpha_max: float = ARM_ALPHA_MAX
+    # The actor's mean is averaged with its mirror image, mu(o) = (f(o) + M f(M o)) / 2, so the
+    # policy treats a left-handed gesture exactly as the right-handed one. Without it the
+    # policy held stances of its own (left knee bent 0.047 rad, left wrist yaw -0.034, right
+    # hip pitch +0.027) that no reward term removed.
+    symmetric: bool = False
 
     def alpha(self) -> np.ndarray:
         return action_scale(GainSet(self.gain_set), self.arm_alpha_max)
@@ -186,7 +225,11 @@ class ActorCritic(nn.Module):
         self.log_std = nn.Parameter(torch.full((config.action_dim,), config.init_log_std))
 
     def act_mean(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.actor(self.normalizer(obs))
+        mean = self.actor(self.normalizer(obs))
+        if self.config.symmetric:
+            mirrored = mirror_action(self.actor(self.normalizer(mirror_observation(obs))))
+            mean = 0.5 * (mean + mirrored)
+        return mean
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         return self.critic(self.normalizer(obs)).squeeze(-1)
@@ -234,8 +277,14 @@ class NumpyActor:
         linears = [m for m in model.actor if isinstance(m, nn.Linear)]
         self.layers = [(lin.weight.detach().numpy().astype(np.float64).T,
                         lin.bias.detach().numpy().astype(np.float64)) for lin in linears]  # fmt: skip
+        self.symmetric = model.config.symmetric
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if self.symmetric:
+            return 0.5 * (self._mlp(obs) + mirror_action(self._mlp(mirror_observation(obs))))
+        return self._mlp(obs)
+
+    def _mlp(self, obs: np.ndarray) -> np.ndarray:
         x = np.clip((obs - self.mean) * self.inv_std, -self.clip, self.clip)
         for k, (w, b) in enumerate(self.layers):
             x = x @ w + b

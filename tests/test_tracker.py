@@ -50,6 +50,42 @@ def test_observation_and_action_follow_joint_order():
     assert alpha[JOINT_INDEX["left_ankle_roll"]] == pytest.approx(0.3)
 
 
+def _mirrored_inputs(x):
+    """The same robot and reference reflected in the x-z plane (what G1Motion.mirrored does)."""
+    from control.joints import MIRROR_INDEX, MIRROR_SIGN
+    from control.tracker import ObsInputs
+
+    idx, sgn = list(MIRROR_INDEX), np.asarray(MIRROR_SIGN)
+    vec, quat, pseudo = np.array([1, -1, 1.0]), np.array([1, -1, 1, -1.0]), np.array([-1, 1, -1.0])
+    joints = lambda q: q[..., idx] * sgn  # noqa: E731
+    qpos = np.concatenate([x.qpos[:, :3] * vec, x.qpos[:, 3:7] * quat, joints(x.qpos[:, 7:])], 1)
+    qvel = np.concatenate([x.qvel[:, :3] * vec, x.qvel[:, 3:6] * pseudo, joints(x.qvel[:, 6:])], 1)
+    return ObsInputs(qpos, qvel, joints(x.joint_pos), joints(x.joint_vel), x.torso_pos * vec,
+                     x.torso_quat * quat, joints(x.ref_joint_pos), joints(x.ref_joint_vel),
+                     joints(x.ref_future), x.ref_torso_pos * vec, x.ref_torso_quat * quat,
+                     joints(x.last_action))  # fmt: skip
+
+
+def test_mirror_observation_is_the_observation_of_the_mirrored_robot():
+    from control.tracker import ObsInputs, mirror_action, mirror_observation, observe
+
+    rng = np.random.default_rng(0)
+    b = 5
+    unit = lambda n: (lambda q: q / np.linalg.norm(q, axis=1, keepdims=True))(rng.normal(size=(n, 4)))  # noqa: E731,E501
+    qpos = np.concatenate([rng.normal(size=(b, 3)), unit(b), rng.normal(size=(b, 29))], 1)
+    x = ObsInputs(qpos, rng.normal(size=(b, 35)), qpos[:, 7:], rng.normal(size=(b, 29)),
+                  rng.normal(size=(b, 3)), unit(b), rng.normal(size=(b, 29)),
+                  rng.normal(size=(b, 29)), rng.normal(size=(b, 2, 29)), rng.normal(size=(b, 3)),
+                  unit(b), rng.normal(size=(b, 29)))  # fmt: skip
+    o = observe(x)
+    np.testing.assert_allclose(observe(_mirrored_inputs(x)), mirror_observation(o), atol=1e-5)
+    np.testing.assert_array_equal(mirror_observation(mirror_observation(o)), o)
+    a = torch.randn(3, 29)
+    assert torch.equal(mirror_action(mirror_action(a)), a)
+    left, right = JOINT_INDEX["left_hip_roll"], JOINT_INDEX["right_hip_roll"]
+    assert mirror_action(a)[0, left] == -a[0, right]  # a roll joint swaps sides and flips
+
+
 def test_checkpoints_without_an_arm_cap_load_with_the_legacy_one(tmp_path):
     from dataclasses import asdict
 
@@ -290,3 +326,21 @@ def test_bench_summary_pools_rmse_and_offset_over_frames():
     assert m["both_upright_clips"] == 1 and m["randomized_both_upright_clips"] == 1
     assert m["both_upright_rmse_mean"] == pytest.approx(0.03, abs=1e-6)
     assert m["baseline_randomized_both_upright_rmse_mean"] == pytest.approx(0.03, abs=1e-6)
+
+
+
+def test_a_symmetric_policy_mirrors_exactly(tmp_path):
+    from control.tracker import NumpyActor, mirror_action, mirror_observation
+
+    torch.manual_seed(0)
+    model = ActorCritic(PolicyConfig(symmetric=True))
+    with torch.no_grad():  # a lopsided network (the real one starts at zero)
+        model.actor[-1].weight.normal_(0.0, 0.3)
+    obs = torch.randn(4, OBS_DIM)
+    mean = model.act_mean(obs)
+    assert mean.abs().max() > 0.1
+    assert torch.allclose(model.act_mean(mirror_observation(obs)), mirror_action(mean), atol=1e-5)
+    fast = NumpyActor(model)(obs[0].numpy().astype(np.float64))
+    np.testing.assert_allclose(fast, mean[0].detach().numpy(), atol=1e-5)
+    save_checkpoint(model, tmp_path / "sym.safetensors")
+    assert load_checkpoint(tmp_path / "sym.safetensors")[0].config.symmetric

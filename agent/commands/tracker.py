@@ -39,13 +39,19 @@ def train_tracker(
     g1_moves: Path | None = typer.Option(None, help="G1 Moves directory (default: ../shared)."),
     clips: list[Path] = typer.Option([], "--clips", help="Extra dirs of G1Motion .npz clips."),
     threads: int = typer.Option(2, help="Threads for physics and PPO."),
+    symmetric: bool | None = typer.Option(None, "--symmetric/--no-symmetric",
+                                          help="Average the actor with its mirror image "
+                                          "(default: as the checkpoint resumed, else no)."),
 ) -> None:
     """Train the MotionTracker with PPO (background-friendly: checkpoints every 5 minutes)."""
     from control.clips import training_clips
+    from control.tracker import PolicyConfig, load_checkpoint
     from control.train import TrainConfig, Trainer
 
+    if symmetric is None:
+        symmetric = out.is_file() and load_checkpoint(out)[0].config.symmetric
     cfg = TrainConfig(num_envs=envs, total_samples=int(samples), n_random_clips=random_clips,
-                      threads=threads)  # fmt: skip
+                      threads=threads, policy=PolicyConfig(symmetric=symmetric))  # fmt: skip
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         clip_set = training_clips(random_clips, g1_moves, tuple(clips))
