@@ -118,7 +118,6 @@ def observe(x: ObsInputs) -> np.ndarray:
     ).astype(np.float32)
 
 
-
 def _observation_mirror() -> tuple[np.ndarray, np.ndarray]:
     """Index and sign that turn an observation into the one of the left-right mirrored robot
     (reflection in the pelvis x-z plane): vectors flip y, rotation vectors and angular
