@@ -56,6 +56,17 @@ def _mirror_map() -> tuple[tuple[int, ...], tuple[float, ...]]:
 MIRROR_INDEX, MIRROR_SIGN = _mirror_map()
 
 
+def signed_permutation(x, index, sign):
+    """x[..., index] * sign for a numpy array or a torch tensor (sign as x's type)."""
+    sign = np.asarray(sign) if isinstance(x, np.ndarray) else x.new_tensor(sign)
+    return x[..., index] * sign
+
+
+def mirror_joints(q):
+    """(..., 29) per-joint values, numpy or torch -> the left-right mirrored robot's."""
+    return signed_permutation(q, list(MIRROR_INDEX), MIRROR_SIGN)
+
+
 def joint_ids(*names: str) -> list[int]:
     """Indices into G1_JOINTS; raises with the valid names when one is unknown."""
     unknown = [n for n in names if n not in JOINT_INDEX]

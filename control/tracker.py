@@ -37,7 +37,7 @@ from control.baseline import BaselineController, ReferenceFrame
 from control.checkpoint_io import load_tensors, save_tensors
 from control.errors import UserError
 from control.joints import (ARM_JOINTS, MIRROR_INDEX, MIRROR_SIGN, NUM_JOINTS, GainSet, gains,
-                            home_pose)
+                            home_pose, mirror_joints, signed_permutation)
 from control.rollout import FUTURE_OFFSETS  # reference frames ahead the policy sees
 from control.sim import G1Sim
 from gesture.motion import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
@@ -132,22 +132,16 @@ def _observation_mirror() -> tuple[np.ndarray, np.ndarray]:
 
 
 OBS_MIRROR_INDEX, OBS_MIRROR_SIGN = _observation_mirror()
-_ACTION_MIRROR_INDEX = np.asarray(MIRROR_INDEX)
-_ACTION_MIRROR_SIGN = np.asarray(MIRROR_SIGN, np.float32)
 
 
 def mirror_observation(obs):
     """(..., OBS_DIM) numpy array or tensor -> the mirrored robot's observation."""
-    sign = OBS_MIRROR_SIGN if isinstance(obs, np.ndarray) else torch.from_numpy(OBS_MIRROR_SIGN)
-    return obs[..., OBS_MIRROR_INDEX] * sign
+    return signed_permutation(obs, OBS_MIRROR_INDEX, OBS_MIRROR_SIGN)
 
 
-def mirror_action(action):
-    """(..., 29) policy output -> the mirrored robot's (alpha is left-right symmetric and tanh
-    odd, so mirroring a mirrors the residual)."""
-    sign = (_ACTION_MIRROR_SIGN if isinstance(action, np.ndarray)
-            else torch.from_numpy(_ACTION_MIRROR_SIGN))  # fmt: skip
-    return action[..., _ACTION_MIRROR_INDEX] * sign
+# The policy's output mirrors like any per-joint vector: alpha is left-right symmetric and tanh
+# odd, so mirroring the output mirrors the residual.
+mirror_action = mirror_joints
 
 
 # ----------------------------------------------------------------------------- networks

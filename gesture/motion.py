@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from control.errors import UserError
-from control.joints import G1_JOINTS, MIRROR_INDEX, MIRROR_SIGN, NUM_JOINTS
+from control.joints import G1_JOINTS, NUM_JOINTS, mirror_joints
 
 REFERENCE_FPS = 50.0
 
@@ -255,8 +255,7 @@ class G1Motion:
         """The same motion with left and right swapped (reflected in the x-z plane)."""
         pos = self.root_pos * [1.0, -1.0, 1.0]
         quat = self.root_quat * [1.0, -1.0, 1.0, -1.0]  # rotation axes reflect: x, z flip
-        joints = self.joint_pos[:, list(MIRROR_INDEX)] * np.asarray(MIRROR_SIGN)
-        return G1Motion(self.fps, pos, quat, joints, f"{self.source} (mirrored)")
+        return G1Motion(self.fps, pos, quat, mirror_joints(self.joint_pos), f"{self.source} (mirrored)")
 
     # -- files
     def save(self, path: str | Path) -> Path:

@@ -52,12 +52,10 @@ def test_observation_and_action_follow_joint_order():
 
 def _mirrored_inputs(x):
     """The same robot and reference reflected in the x-z plane (what G1Motion.mirrored does)."""
-    from control.joints import MIRROR_INDEX, MIRROR_SIGN
+    from control.joints import mirror_joints as joints
     from control.tracker import ObsInputs
 
-    idx, sgn = list(MIRROR_INDEX), np.asarray(MIRROR_SIGN)
     vec, quat, pseudo = np.array([1, -1, 1.0]), np.array([1, -1, 1, -1.0]), np.array([-1, 1, -1.0])
-    joints = lambda q: q[..., idx] * sgn  # noqa: E731
     qpos = np.concatenate([x.qpos[:, :3] * vec, x.qpos[:, 3:7] * quat, joints(x.qpos[:, 7:])], 1)
     qvel = np.concatenate([x.qvel[:, :3] * vec, x.qvel[:, 3:6] * pseudo, joints(x.qvel[:, 6:])], 1)
     return ObsInputs(qpos, qvel, joints(x.joint_pos), joints(x.joint_vel), x.torso_pos * vec,
@@ -71,7 +69,11 @@ def test_mirror_observation_is_the_observation_of_the_mirrored_robot():
 
     rng = np.random.default_rng(0)
     b = 5
-    unit = lambda n: (lambda q: q / np.linalg.norm(q, axis=1, keepdims=True))(rng.normal(size=(n, 4)))  # noqa: E731,E501
+
+    def unit(n: int) -> np.ndarray:  # random unit quaternions
+        q = rng.normal(size=(n, 4))
+        return q / np.linalg.norm(q, axis=1, keepdims=True)
+
     qpos = np.concatenate([rng.normal(size=(b, 3)), unit(b), rng.normal(size=(b, 29))], 1)
     x = ObsInputs(qpos, rng.normal(size=(b, 35)), qpos[:, 7:], rng.normal(size=(b, 29)),
                   rng.normal(size=(b, 3)), unit(b), rng.normal(size=(b, 29)),
@@ -326,7 +328,6 @@ def test_bench_summary_pools_rmse_and_offset_over_frames():
     assert m["both_upright_clips"] == 1 and m["randomized_both_upright_clips"] == 1
     assert m["both_upright_rmse_mean"] == pytest.approx(0.03, abs=1e-6)
     assert m["baseline_randomized_both_upright_rmse_mean"] == pytest.approx(0.03, abs=1e-6)
-
 
 
 def test_a_symmetric_policy_mirrors_exactly(tmp_path):
