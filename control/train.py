@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -99,6 +99,14 @@ class TrainConfig:
                                                      (27_000_000, 0.1), (36_000_000, 0.05))
     checkpoint_minutes: float = 5.0
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+
+
+def policy_to_train(checkpoint: Path, **changes) -> PolicyConfig:
+    """The network settings to train with: those of `checkpoint` when it exists (training
+    resumes there), else the defaults, with the `changes` that are not None applied (e.g.
+    symmetric=True, arm_alpha_max=0.03 to narrow the arms' residual of a trained policy)."""
+    base = load_checkpoint(checkpoint)[0].config if Path(checkpoint).is_file() else PolicyConfig()
+    return replace(base, **{k: v for k, v in changes.items() if v is not None})
 
 
 class Trainer:

@@ -345,3 +345,18 @@ def test_a_symmetric_policy_mirrors_exactly(tmp_path):
     np.testing.assert_allclose(fast, mean[0].detach().numpy(), atol=1e-5)
     save_checkpoint(model, tmp_path / "sym.safetensors")
     assert load_checkpoint(tmp_path / "sym.safetensors")[0].config.symmetric
+
+
+def test_training_keeps_the_resumed_networks_settings_unless_told(tmp_path):
+    from control.joints import ARM_JOINTS
+    from control.train import policy_to_train
+
+    path = save_checkpoint(ActorCritic(PolicyConfig(symmetric=True, arm_alpha_max=0.3)),
+                           tmp_path / "p.safetensors")  # fmt: skip
+    kept = policy_to_train(path, symmetric=None, arm_alpha_max=None)
+    assert kept.symmetric and kept.arm_alpha_max == 0.3
+    narrowed = policy_to_train(path, arm_alpha_max=0.03)
+    assert narrowed.symmetric
+    assert np.allclose(narrowed.alpha()[list(ARM_JOINTS)], 0.03)
+    assert np.array_equal(narrowed.alpha()[:12], kept.alpha()[:12])  # legs untouched
+    assert policy_to_train(tmp_path / "new.safetensors") == PolicyConfig()

@@ -42,16 +42,17 @@ def train_tracker(
     symmetric: bool | None = typer.Option(None, "--symmetric/--no-symmetric",
                                           help="Average the actor with its mirror image "
                                           "(default: as the checkpoint resumed, else no)."),
+    arm_alpha: float | None = typer.Option(None, "--arm-alpha", min=0.0,
+                                           help="Largest arm residual, rad (default: as the "
+                                           "checkpoint resumed, else 0.1)."),
 ) -> None:
     """Train the MotionTracker with PPO (background-friendly: checkpoints every 5 minutes)."""
     from control.clips import training_clips
-    from control.tracker import PolicyConfig, load_checkpoint
-    from control.train import TrainConfig, Trainer
+    from control.train import TrainConfig, Trainer, policy_to_train
 
-    if symmetric is None:
-        symmetric = out.is_file() and load_checkpoint(out)[0].config.symmetric
+    policy = policy_to_train(out, symmetric=symmetric, arm_alpha_max=arm_alpha)
     cfg = TrainConfig(num_envs=envs, total_samples=int(samples), n_random_clips=random_clips,
-                      threads=threads, policy=PolicyConfig(symmetric=symmetric))  # fmt: skip
+                      threads=threads, policy=policy)  # fmt: skip
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         clip_set = training_clips(random_clips, g1_moves, tuple(clips))
