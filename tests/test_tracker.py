@@ -1,3 +1,4 @@
+import re
 import warnings
 
 import numpy as np
@@ -315,8 +316,11 @@ def test_bench_summary_pools_rmse_and_offset_over_frames():
     keys = [f"{c}/{k}" for c in ("nominal", "randomized", "push") for k in ("policy", "baseline")]
     # A clip held 0.03 rad off for 100 frames and one 0.01 rad for 300 frames: pooled over
     # frames the offset is 0.015 (a mean over clips would say 0.02).
-    results = [{"index": 0, "policy_ms": 0.3, "conditions": {k: cond(0.03, 100) for k in keys}},
-               {"index": 1, "policy_ms": 0.5,
+    hand_in_hip = {"depth": 0.03, "bodies": ("left_hip_roll_link", "left_wrist_yaw_link"),
+                   "time": 3.2}  # fmt: skip
+    results = [{"index": 0, "policy_ms": 0.3, "self_contact": None,
+                "conditions": {k: cond(0.03, 100) for k in keys}},
+               {"index": 1, "policy_ms": 0.5, "self_contact": hand_in_hip,
                 "conditions": {k: cond(0.01, 300, fell=True) for k in keys}}]  # fmt: skip
     m = _summarize(results, ["a", "b"])
     assert m["rmse_mean"] == pytest.approx(np.sqrt((100 * 0.03**2 + 300 * 0.01**2) / 400), abs=1e-5)
@@ -324,6 +328,7 @@ def test_bench_summary_pools_rmse_and_offset_over_frames():
     assert m["baseline_offset_per_joint"]["right_elbow"] == pytest.approx(0.015, abs=1e-6)
     assert m["fall_rate"] == 0.5 and m["policy_fell_on"] == ["b"] and m["push_survival"] == 0.5
     assert m["policy_ms"] == pytest.approx(0.4)
+    assert m["self_contact_clips"] == 1 and m["self_contact"] == {"b": hand_in_hip}
     # Clip b ends in a fall for both, so only clip a is compared like for like.
     assert m["both_upright_clips"] == 1 and m["randomized_both_upright_clips"] == 1
     assert m["both_upright_rmse_mean"] == pytest.approx(0.03, abs=1e-6)
@@ -360,3 +365,29 @@ def test_training_keeps_the_resumed_networks_settings_unless_told(tmp_path):
     assert np.allclose(narrowed.alpha()[list(ARM_JOINTS)], 0.03)
     assert np.array_equal(narrowed.alpha()[:12], kept.alpha()[:12])  # legs untouched
     assert policy_to_train(tmp_path / "new.safetensors") == PolicyConfig()
+
+
+def test_self_contact_finds_a_hand_driven_into_the_hip():
+    from control.clips import self_contact
+    from gesture.motion import G1Motion
+
+    hit = self_contact(random_gesture(100039, seconds=4.0, tempo=1.3))
+    assert hit is not None and hit.depth > 0.02 and 3.0 < hit.time < 3.5
+    assert set(hit.bodies) == {"left_hip_roll_link", "left_wrist_yaw_link"}
+    assert self_contact(G1Motion.standing(1.0)) is None
+
+
+def test_track_records_the_clip_and_names_a_self_contact(tmp_path, monkeypatch, capsys):
+    import sys
+
+    from agent import cli
+
+    clip = tmp_path / "hand_in_hip.npz"
+    random_gesture(100039, seconds=3.5, tempo=1.3).save(clip)
+    out = tmp_path / "t.rrd"
+    monkeypatch.setattr(sys, "argv", ["g1talk", "track", str(clip), "-o", str(out),
+                                      "--controller", "baseline"])  # fmt: skip
+    cli.main()
+    err = " ".join(capsys.readouterr().err.split())  # the console wraps long lines
+    assert "robot stayed up" in err and out.is_file() and out.stat().st_size > 0
+    assert re.search(r"drives \w+_wrist_yaw_link \d+ mm into \w+_hip_roll_link", err), err

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -82,6 +82,7 @@ def track(
 ) -> None:
     """Execute a motion with the MotionTracker (or a baseline) and record it."""
     from agent.replay import ReplayOptions, replay_to_recording
+    from control.clips import self_contact
     from control.rollout import Push
     from gesture.motion import G1Motion
 
@@ -94,6 +95,11 @@ def track(
     rmse = result.joint_rmse
     console.print(f"{motion.name}: robot {state}; joint RMSE mean {rmse.mean():.4f} rad, arms "
                   f"{rmse[15:].mean():.4f} -> {out}")  # fmt: skip
+    hit = self_contact(m)
+    if hit is not None:
+        console.print(f"note: the reference drives {hit.bodies[1]} {1e3 * hit.depth:.0f} mm into "
+                      f"{hit.bodies[0]} at {hit.time:.2f} s; the simulated robot collides "
+                      "with itself there")  # fmt: skip
 
 
 def import_csv(
@@ -187,6 +193,7 @@ def _evaluate_clip(job) -> dict:
     """Run one clip under every condition of the benchmark (in a worker process)."""
     import torch
 
+    from control.clips import self_contact
     from control.envs import Randomization, randomize_model
     from control.rollout import Push, make_controller, rollout
     from control.sim import G1Sim
@@ -227,8 +234,9 @@ def _evaluate_clip(job) -> dict:
             if ctl_name == "policy" and cond == "nominal":
                 out["policy_ms"] = _policy_ms(ctl, motion)
     policy_ms = out.pop("policy_ms")
+    contact = self_contact(motion)
     return {"index": i, "conditions": {f"{c}/{k}": v for (c, k), v in out.items()},
-            "policy_ms": policy_ms}  # fmt: skip
+            "policy_ms": policy_ms, "self_contact": contact and asdict(contact)}  # fmt: skip
 
 
 def _nominal_model():
@@ -299,6 +307,11 @@ def _summarize(results: list[dict], names: list[str]) -> dict:
         "baseline_push_survival": round(1.0 - push_baseline.fall_rate, 4),
         "policy_ms": round(float(np.mean([r["policy_ms"] for r in results])), 4),
         "policy_fell_on": fell_names[:20],
+        # References that drive a hand into the robot's own body (control.clips.self_contact):
+        # the arm's servo then pushes the robot, whatever the controller.
+        "self_contact_clips": sum(r["self_contact"] is not None for r in results),
+        "self_contact": {names[r["index"]]: r["self_contact"] for r in results
+                         if r["self_contact"] is not None},  # fmt: skip
         **_both_upright(results, "nominal", ""),
         **_both_upright(results, "randomized", "randomized_"),
     }
