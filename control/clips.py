@@ -116,43 +116,6 @@ def motor_demands(clips: list[Clip]) -> list[MotorDemand]:
     return [motor_demand(c.motion, model) for c in clips]
 
 
-@dataclass(frozen=True)
-class SelfContact:
-    """The deepest a reference drives one of the robot's bodies into another (floor aside)."""
-
-    depth: float  # m
-    bodies: tuple[str, str]
-    time: float  # s into the clip
-
-
-def self_contact(motion: G1Motion, model=None, min_depth: float = 0.005) -> SelfContact | None:
-    """Where `motion`'s poses interpenetrate the robot's own collision geometry by more than
-    `min_depth` (None if nowhere). The simulated robot collides with itself, so a reference that
-    puts the hand inside the hip makes the arm's servo push the robot over (held-out random
-    gesture 100039: both controllers fall 1-2 s after its wrist reaches the hip)."""
-    import mujoco
-
-    from control.robot import RobotIndex, load_model
-
-    model = model if model is not None else load_model()
-    idx = RobotIndex.of(model)
-    d = mujoco.MjData(model)
-    depth, bodies, frame = min_depth, None, 0
-    for k in range(motion.num_frames):
-        d.qpos[:3], d.qpos[3:7] = motion.root_pos[k], motion.root_quat[k]
-        d.qpos[idx.qpos_adr] = motion.joint_pos[k]
-        mujoco.mj_kinematics(model, d)
-        mujoco.mj_collision(model, d)
-        for c in d.contact[: d.ncon]:
-            pair = (int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2]))
-            if 0 not in pair and -c.dist > depth:  # body 0 is the world (the floor)
-                depth, bodies, frame = -float(c.dist), pair, k
-    if bodies is None:
-        return None
-    names = tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in bodies)
-    return SelfContact(round(depth, 4), names, round(frame / motion.fps, 2))
-
-
 def split_executable(clips: list[Clip]) -> tuple[list[Clip], list[tuple[Clip, MotorDemand]]]:
     """(executable clips, [(clip, demand)] of the others), order kept."""
     demands = motor_demands(clips)

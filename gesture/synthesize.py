@@ -79,6 +79,10 @@ class SynthesisConfig:
     # rad/s, a slew limit on the reference: at 10, 4 of 30 synthesized turns toppled the
     # baseline (2 the policy); at 7, none of 30 with either.
     max_joint_speed: float = 7.0
+    # Forearms and hands kept this far (m) from the body and each other (control.clearance):
+    # fused gestures can pass the wrists through each other, and the simulated robot's hands
+    # then collide. None: no guard.
+    hand_clearance_m: float | None = 0.02
 
 
 def stance_motion(upper: np.ndarray, fps: float = FPS) -> G1Motion:
@@ -133,6 +137,11 @@ class GestureSynthesizer:
         self.retriever = retriever if retriever is not None else GestureRetriever(self.library)
         self.fuser = LatentFuser(tokenizer, config.fusion)
         self.limits = _limits()
+        self.clearance = None
+        if config.hand_clearance_m is not None:
+            from control.clearance import ClearanceConfig, HandClearance
+
+            self.clearance = HandClearance(ClearanceConfig(margin=config.hand_clearance_m))
         self._turns = 0
         # Rest-pose tokens: the base motion when beats are off, and the padding of a turn.
         # Only as many levels as the beat stream speaks, so the two join in one code array.
@@ -339,12 +348,19 @@ class TurnSynthesizer:
             k = np.arange(1, n + 1) / max(cfg.seam_s * FPS, 1)
             fade = 0.5 * (1.0 + np.cos(math.pi * np.clip(k, 0.0, 1.0)))
             rows = rows + fade[:, None] * (self._last - prev_row)[None]
-        lim = synth.limits
-        rows = _rate_limited(np.clip(rows, lim[:, 0], lim[:, 1]), self._last,
-                             cfg.max_joint_speed / FPS)  # fmt: skip
+        rows = self._guarded(rows)
         self._last = rows[-1].copy()
         self._sent = True
         return rows
+
+    def _guarded(self, rows: np.ndarray) -> np.ndarray:
+        """Hands kept clear of the body, joint limits, then the slew limit from what was sent."""
+        synth = self.synth
+        if synth.clearance is not None:
+            rows = synth.clearance.clear(rows)
+        lim = synth.limits
+        return _rate_limited(np.clip(rows, lim[:, 0], lim[:, 1]), self._last,
+                             self.cfg.max_joint_speed / FPS)  # fmt: skip
 
     def finish(self) -> Synthesis:
         """The gestures still under way play out their retraction over the rest pose, then a
@@ -363,7 +379,10 @@ class TurnSynthesizer:
             pieces.append(self._decode(lo, hi))
         n = max(1, int(round(self.cfg.finish_s * FPS)))
         s = _min_jerk(np.arange(1, n + 1) / n)[:, None]
-        pieces.append(self._last[None] + s * (home_pose() - self._last)[None])
+        back = self._last[None] + s * (home_pose() - self._last)[None]
+        if self.synth.clearance is not None:  # the way back may pass a hand by the hip
+            back = self.synth.clearance.clear(back)
+        pieces.append(back)
         rows = np.concatenate(pieces)
         self._last = home_pose().copy()
         self._frames = hi + n

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from control.clearance import self_contact
 from control.joints import home_pose
 from gesture import retrieval as R
 from gesture.fusion import FusionConfig, LatentFuser, place, plan_stroke, stroke_lag
@@ -118,6 +119,8 @@ def test_streamed_turn_is_continuous_within_limits_and_speed(synth, speech):
     assert speed <= SynthesisConfig().max_joint_speed + 1e-6
     np.testing.assert_allclose(m.joint_pos[0], home_pose(), atol=1e-9)
     np.testing.assert_allclose(m.joint_pos[-1], home_pose(), atol=1e-9)
+    # The hands never pass through the body or each other (control.clearance).
+    assert self_contact(m) is None
     # Standing stance: the root and legs never move.
     assert np.ptp(m.root_pos, axis=0).max() == 0.0
     np.testing.assert_allclose(m.joint_pos[:, :12], np.repeat(home_pose()[None, :12], m.num_frames, 0))

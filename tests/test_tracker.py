@@ -367,16 +367,6 @@ def test_training_keeps_the_resumed_networks_settings_unless_told(tmp_path):
     assert policy_to_train(tmp_path / "new.safetensors") == PolicyConfig()
 
 
-def test_self_contact_finds_a_hand_driven_into_the_hip():
-    from control.clips import self_contact
-    from gesture.motion import G1Motion
-
-    hit = self_contact(random_gesture(100039, seconds=4.0, tempo=1.3))
-    assert hit is not None and hit.depth > 0.02 and 3.0 < hit.time < 3.5
-    assert set(hit.bodies) == {"left_hip_roll_link", "left_wrist_yaw_link"}
-    assert self_contact(G1Motion.standing(1.0)) is None
-
-
 def test_track_records_the_clip_and_names_a_self_contact(tmp_path, monkeypatch, capsys):
     import sys
 

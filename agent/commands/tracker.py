@@ -82,7 +82,7 @@ def track(
 ) -> None:
     """Execute a motion with the MotionTracker (or a baseline) and record it."""
     from agent.replay import ReplayOptions, replay_to_recording
-    from control.clips import self_contact
+    from control.clearance import self_contact
     from control.rollout import Push
     from gesture.motion import G1Motion
 
@@ -193,7 +193,7 @@ def _evaluate_clip(job) -> dict:
     """Run one clip under every condition of the benchmark (in a worker process)."""
     import torch
 
-    from control.clips import self_contact
+    from control.clearance import self_contact
     from control.envs import Randomization, randomize_model
     from control.rollout import Push, make_controller, rollout
     from control.sim import G1Sim
@@ -307,7 +307,7 @@ def _summarize(results: list[dict], names: list[str]) -> dict:
         "baseline_push_survival": round(1.0 - push_baseline.fall_rate, 4),
         "policy_ms": round(float(np.mean([r["policy_ms"] for r in results])), 4),
         "policy_fell_on": fell_names[:20],
-        # References that drive a hand into the robot's own body (control.clips.self_contact):
+        # References that drive a hand into the robot's own body (control.clearance.self_contact):
         # the arm's servo then pushes the robot, whatever the controller.
         "self_contact_clips": sum(r["self_contact"] is not None for r in results),
         "self_contact": {names[r["index"]]: r["self_contact"] for r in results
