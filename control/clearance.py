@@ -70,14 +70,17 @@ class HandClearance:
 
     def __init__(self, config: ClearanceConfig = ClearanceConfig()):
         self.config = config
-        self.model = load_model()
-        self.index = RobotIndex.of(self.model)
-        self.data = mujoco.MjData(self.model)
-        m = self.model
-        self._arm_side = [self._side(b) for b in range(m.nbody)]
+        self.model = m = load_model()  # a copy of the compiled robot (compiling takes 1 s)
+        m.geom_contype[m.geom_bodyid == 0] = 0  # the robot's own contacts only: no floor
+        m.geom_conaffinity[m.geom_bodyid == 0] = 0
+        self.index = RobotIndex.of(m)
+        self.data = mujoco.MjData(m)
+        sides = [self._side(b) for b in range(m.nbody)]
+        # Per geom: 0 left arm, 1 right arm, -1 neither (an index into _SIDES).
+        self._geom_side = np.array([_SIDES.index(sides[b]) if sides[b] else -1
+                                    for b in m.geom_bodyid])  # fmt: skip
         # Contacts are reported up to `margin` apart: a margin on the arm geoms does that.
-        arm_geoms = [g for g in range(m.ngeom)
-                     if m.geom_contype[g] and self._arm_side[m.geom_bodyid[g]] is not None]  # fmt: skip
+        arm_geoms = np.flatnonzero((self._geom_side >= 0) & (m.geom_contype > 0))
         m.geom_margin[arm_geoms] = config.margin
         m.geom_gap[arm_geoms] = 0.0
 
@@ -101,14 +104,15 @@ class HandClearance:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
         out = dict.fromkeys(_SIDES, 0.0)
-        for c in d.contact[: d.ncon]:
-            missing = cfg.margin - float(c.dist)
-            if missing <= 0.0:
-                continue
-            for g in (c.geom1, c.geom2):
-                side = self._arm_side[int(m.geom_bodyid[g])]
-                if side is not None:
-                    out[side] = max(out[side], missing)
+        if d.ncon == 0:
+            return out
+        missing = cfg.margin - d.contact.dist  # arrays over the active contacts
+        for geoms in (d.contact.geom1, d.contact.geom2):
+            side = self._geom_side[geoms]
+            for k, name in enumerate(_SIDES):
+                hit = missing[side == k]
+                if hit.size:
+                    out[name] = max(out[name], float(hit.max()))
         return out
 
     def clear(self, joint_pos: np.ndarray) -> np.ndarray:
