@@ -8,9 +8,11 @@ within 1-2 s of it; in synthesized speech the wrists can pass through each other
 
 `self_contact` reports the deepest such interpenetration of a motion. `HandClearance` moves an
 arm out of the way: where its forearm or hand comes within `margin` of the body or the other
-arm, the shoulder rolls out by the missing distance over the arm's lever. The correction is a
-continuous function of the pose (zero wherever the arms are clear), so a motion stays smooth
-and a streamed motion can be cleared piece by piece.
+arm, the shoulder rolls out by the missing distance over the arm's lever (up to 3 times). The
+correction is a continuous function of the pose (zero wherever the arms are clear), so a motion
+stays smooth and a streamed motion can be cleared piece by piece. It is approximate: a fixed
+lever and 3 steps, and limits applied after it (as the synthesizer's slew limit) can take back
+a millimetre or so of the margin.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from control.joints import HOME_PELVIS_HEIGHT, JOINT_INDEX, NUM_JOINTS
+from control.joints import HOME_PELVIS_HEIGHT, JOINT_INDEX, NUM_JOINTS, home_pose
 from control.robot import RobotIndex, load_model, robot_contacts
 
 
@@ -33,20 +35,47 @@ class SelfContact:
     time: float  # s into the clip
 
 
-def self_contact(motion, model: mujoco.MjModel | None = None,
+class SelfCollisionChecker:
+    """Robot-robot contacts of single poses (kinematics + collision, no dynamics).
+
+    Uses the simulation's robot model (its rubber hands collide too, see control.robot), so
+    what passes here also passes in the sim. `margin` (m) also counts near misses closer than
+    that.
+    """
+
+    def __init__(self, margin: float = 0.0):
+        self.model = load_model()  # a copy of the compiled robot (compiling takes 1 s)
+        if margin > 0:
+            self.model.geom_margin[:] = margin
+        self.data = mujoco.MjData(self.model)
+        self.index = RobotIndex.of(self.model)
+
+    def contacts(self, qpos: np.ndarray) -> list[tuple[str, str, float]]:
+        """(body a, body b, penetration depth m; negative: a near miss) at one qpos (36,)."""
+        self.data.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_collision(self.model, self.data)
+        return robot_contacts(self.model, self.data)
+
+    def colliding_frames(self, motion) -> tuple[int, set[tuple[str, str]]]:
+        """(frames of a G1Motion with any robot-robot contact, the body pairs involved)."""
+        frames, pairs = 0, set()
+        for qpos in motion.qpos():
+            hits = self.contacts(qpos)
+            if hits:
+                frames += 1
+                pairs.update((a, b) for a, b, _ in hits)
+        return frames, pairs
+
+
+def self_contact(motion, checker: SelfCollisionChecker | None = None,
                  min_depth: float = 0.005) -> SelfContact | None:  # fmt: skip
     """Where a G1Motion's poses interpenetrate the robot's own collision geometry by more
-    than `min_depth` (None if nowhere); kinematics only."""
-    model = model if model is not None else load_model()
-    idx = RobotIndex.of(model)
-    d = mujoco.MjData(model)
+    than `min_depth` (None if nowhere)."""
+    checker = checker if checker is not None else SelfCollisionChecker()
     best: SelfContact | None = None
-    for k in range(motion.num_frames):
-        d.qpos[:3], d.qpos[3:7] = motion.root_pos[k], motion.root_quat[k]
-        d.qpos[idx.qpos_adr] = motion.joint_pos[k]
-        mujoco.mj_kinematics(model, d)
-        mujoco.mj_collision(model, d)
-        for a, b, depth in robot_contacts(model, d):
+    for k, qpos in enumerate(motion.qpos()):
+        for a, b, depth in checker.contacts(qpos):
             if depth > max(min_depth, best.depth if best else 0.0):
                 best = SelfContact(round(depth, 4), (a, b), round(k / motion.fps, 2))
     return best
@@ -82,7 +111,9 @@ class HandClearance:
         # Contacts are reported up to `margin` apart: a margin on the arm geoms does that.
         arm_geoms = np.flatnonzero((self._geom_side >= 0) & (m.geom_contype > 0))
         m.geom_margin[arm_geoms] = config.margin
-        m.geom_gap[arm_geoms] = 0.0
+        # A turn ends at the rest pose, which must stay as it is.
+        if any(self.shortfall(home_pose()).values()):
+            raise ValueError(f"a clearance of {config.margin} m reaches the rest pose's arms")
 
     def _side(self, body: int) -> str | None:
         """Which arm a body belongs to (walking up to the shoulder), or None."""
@@ -104,8 +135,6 @@ class HandClearance:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
         out = dict.fromkeys(_SIDES, 0.0)
-        if d.ncon == 0:
-            return out
         missing = cfg.margin - d.contact.dist  # arrays over the active contacts
         for geoms in (d.contact.geom1, d.contact.geom2):
             side = self._geom_side[geoms]

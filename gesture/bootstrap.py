@@ -25,7 +25,7 @@ One take (`generate_take`) is a short monologue:
     both hands; size from the take's expressiveness and the word's prominence) grouped into
     gesture units (raise to a hold, strokes, retract); each stroke is a minimum-jerk move whose
     velocity peak sits on the accent (up to 40 ms early, as gestures slightly lead speech).
-  Every gesture is checked frame by frame on the G1 model (gesture.library's
+  Every gesture is checked frame by frame on the G1 model (control.clearance's
   SelfCollisionChecker: forearms and hands against torso, pelvis, thighs and each other) and
   against the joint ranges (2 % margin); an offending gesture is shrunk (x0.6, twice), then
   dropped. Semantic clips and beat units never overlap in time.

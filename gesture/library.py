@@ -32,6 +32,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from control.clearance import SelfCollisionChecker  # noqa: F401 (part of this module's API)
 from control.errors import UserError
 from control.joints import home_pose
 from gesture.motion import REFERENCE_FPS, G1Motion, MotionError
@@ -259,44 +260,6 @@ def detect_phases(motion: G1Motion, kinematics: HandKinematics | None = None) ->
 
 
 # ----------------------------------------------------------------------------- validation
-
-
-class SelfCollisionChecker:
-    """Counts frames in which the G1 touches itself (kinematics + collision, no dynamics).
-
-    Uses the simulation's robot model (its rubber hands collide too, see control.robot), so
-    what passes here also passes in the sim. `margin` (m) also counts near misses closer than
-    that.
-    """
-
-    def __init__(self, margin: float = 0.0):
-        from control.robot import RobotConfig, RobotIndex, build_spec
-
-        spec = build_spec(RobotConfig())
-        if margin > 0:
-            for geom in spec.geoms:
-                geom.margin = margin
-        self.model = spec.compile()
-        self.data = mujoco.MjData(self.model)
-        self.index = RobotIndex.of(self.model)
-
-    def contacts(self, qpos: np.ndarray) -> list[tuple[str, str, float]]:
-        from control.robot import robot_contacts
-
-        self.data.qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, self.data)
-        mujoco.mj_collision(self.model, self.data)
-        return robot_contacts(self.model, self.data)
-
-    def colliding_frames(self, motion: G1Motion) -> tuple[int, set[tuple[str, str]]]:
-        """(frames with any robot-robot contact, the body pairs involved)."""
-        frames, pairs = 0, set()
-        for qpos in motion.qpos():
-            hits = self.contacts(qpos)
-            if hits:
-                frames += 1
-                pairs.update((a, b) for a, b, _ in hits)
-        return frames, pairs
 
 
 @dataclass

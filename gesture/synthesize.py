@@ -354,7 +354,10 @@ class TurnSynthesizer:
         return rows
 
     def _guarded(self, rows: np.ndarray) -> np.ndarray:
-        """Hands kept clear of the body, joint limits, then the slew limit from what was sent."""
+        """Hands kept clear of the body, joint limits, then the slew limit from what was sent.
+
+        After a seam the fade carries the previous piece's clearance a little while the guard
+        clears again, so an arm may stand out a bit further than needed for up to `seam_s`."""
         synth = self.synth
         if synth.clearance is not None:
             rows = synth.clearance.clear(rows)
@@ -381,7 +384,9 @@ class TurnSynthesizer:
         s = _min_jerk(np.arange(1, n + 1) / n)[:, None]
         back = self._last[None] + s * (home_pose() - self._last)[None]
         if self.synth.clearance is not None:  # the way back may pass a hand by the hip
-            back = self.synth.clearance.clear(back)
+            lim = self.synth.limits
+            back = np.clip(self.synth.clearance.clear(back), lim[:, 0], lim[:, 1])
+            back[-1] = home_pose()  # clear of the body by construction (HandClearance)
         pieces.append(back)
         rows = np.concatenate(pieces)
         self._last = home_pose().copy()

@@ -39,9 +39,10 @@ def test_clearance_rolls_the_shoulder_out_only_where_the_arm_is_too_close(hand_i
     assert 0 < changed.sum() < len(q) // 2
     # Only the shoulder rolls move, and outwards (+ on the left arm, - on the right).
     delta = cleared - q
-    roll, right = JOINT_INDEX["left_shoulder_roll"], JOINT_INDEX["right_shoulder_roll"]
-    assert delta[:, roll].max() > 0.1 and delta[:, roll].min() >= 0 and delta[:, right].max() <= 0
-    assert np.abs(np.delete(delta, [roll, right], axis=1)).max() == 0
+    roll, right_roll = JOINT_INDEX["left_shoulder_roll"], JOINT_INDEX["right_shoulder_roll"]
+    assert delta[:, roll].max() > 0.1 and delta[:, roll].min() >= 0
+    assert delta[:, right_roll].max() <= 0
+    assert np.abs(np.delete(delta, [roll, right_roll], axis=1)).max() == 0
     # Where the arm was clear by the margin, nothing changes.
     clear_frames = [k for k in range(len(q)) if not any(guard.shortfall(q[k]).values())]
     np.testing.assert_array_equal(cleared[clear_frames], q[clear_frames])
@@ -68,7 +69,8 @@ def test_hands_passing_through_each_other_are_parted_symmetrically(guard):
     assert out_left > 0 and out_left == pytest.approx(out_right, abs=1e-6)
 
 
-def test_clearance_rejects_rows_of_the_wrong_shape(guard):
+def test_clearance_rejects_bad_rows_and_a_margin_that_reaches_the_rest_pose(guard):
     with pytest.raises(ValueError, match="29"):
         guard.clear(np.zeros((3, 12)))
-    assert ClearanceConfig().margin == 0.02
+    with pytest.raises(ValueError, match="rest pose"):
+        HandClearance(ClearanceConfig(margin=0.08))

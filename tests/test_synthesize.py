@@ -172,3 +172,29 @@ def test_beats_of_a_gpt_speaking_fewer_levels_join_the_rest_codes(library, token
     m = concat_motions([p.motion for p in pieces] + [end.motion])
     assert m.num_frames > sum(c.duration for c in speech) * FPS
     assert turn._codes["arms"].shape[0] == 2
+
+
+def _standing_at(q: np.ndarray):
+    """A one-frame standing motion in pose q."""
+    from gesture.synthesize import stance_motion
+
+    return stance_motion(q[None])
+
+
+def test_the_way_back_to_rest_keeps_the_hands_out_of_the_body(synth, monkeypatch):
+    from control.clips import random_gesture
+
+    # Held-out random gesture 100039 puts the left wrist into the hip at frame 160.
+    inside = random_gesture(100039, seconds=4.0, tempo=1.3).joint_pos[160]
+    assert self_contact(_standing_at(inside)) is not None
+
+    def way_back():
+        turn = synth.turn()
+        turn._last = inside.copy()  # as if the last piece had ended there
+        return turn.finish().motion
+
+    guarded = way_back()
+    assert self_contact(guarded, min_depth=0.002) is None
+    np.testing.assert_array_equal(guarded.joint_pos[-1], home_pose())
+    monkeypatch.setattr(synth, "clearance", None)
+    assert self_contact(way_back()) is not None  # without the guard it starts inside

@@ -380,4 +380,4 @@ def test_track_records_the_clip_and_names_a_self_contact(tmp_path, monkeypatch, 
     cli.main()
     err = " ".join(capsys.readouterr().err.split())  # the console wraps long lines
     assert "robot stayed up" in err and out.is_file() and out.stat().st_size > 0
-    assert re.search(r"drives \w+_wrist_yaw_link \d+ mm into \w+_hip_roll_link", err), err
+    assert re.search(r"puts \w+_hip_roll_link and \w+_wrist_yaw_link \d+ mm into each other", err), err

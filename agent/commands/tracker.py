@@ -44,7 +44,9 @@ def train_tracker(
                                           "(default: as the checkpoint resumed, else no)."),
     arm_alpha: float | None = typer.Option(None, "--arm-alpha", min=0.0,
                                            help="Largest arm residual, rad (default: as the "
-                                           "checkpoint resumed, else 0.1)."),
+                                           "checkpoint resumed, else 0.1). Changes the run "
+                                           "resumed at -o: copy a checkpoint there first and "
+                                           "give --samples beyond its count."),
 ) -> None:
     """Train the MotionTracker with PPO (background-friendly: checkpoints every 5 minutes)."""
     from control.clips import training_clips
@@ -97,9 +99,9 @@ def track(
                   f"{rmse[15:].mean():.4f} -> {out}")  # fmt: skip
     hit = self_contact(m)
     if hit is not None:
-        console.print(f"note: the reference drives {hit.bodies[1]} {1e3 * hit.depth:.0f} mm into "
-                      f"{hit.bodies[0]} at {hit.time:.2f} s; the simulated robot collides "
-                      "with itself there")  # fmt: skip
+        console.print(f"note: the reference puts {hit.bodies[0]} and {hit.bodies[1]} "
+                      f"{1e3 * hit.depth:.0f} mm into each other at {hit.time:.2f} s; there "
+                      "the simulated robot collides with itself")  # fmt: skip
 
 
 def import_csv(
