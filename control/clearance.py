@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 
 from control.joints import HOME_PELVIS_HEIGHT, JOINT_INDEX, NUM_JOINTS, home_pose
-from control.robot import RobotIndex, load_model, robot_contacts
+from control.robot import ARM_LINKS, RobotIndex, load_model, robot_contacts
 
 
 @dataclass(frozen=True)
@@ -50,12 +50,16 @@ class SelfCollisionChecker:
         self.data = mujoco.MjData(self.model)
         self.index = RobotIndex.of(self.model)
 
-    def contacts(self, qpos: np.ndarray) -> list[tuple[str, str, float]]:
-        """(body a, body b, penetration depth m; negative: a near miss) at one qpos (36,)."""
+    def collide(self, qpos: np.ndarray) -> mujoco.MjData:
+        """Place the robot at one qpos (36,) and find its contacts (in the returned data)."""
         self.data.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_collision(self.model, self.data)
-        return robot_contacts(self.model, self.data)
+        return self.data
+
+    def contacts(self, qpos: np.ndarray) -> list[tuple[str, str, float]]:
+        """(body a, body b, penetration depth m; negative: a near miss) at one qpos (36,)."""
+        return robot_contacts(self.model, self.collide(qpos))
 
     def colliding_frames(self, motion) -> tuple[int, set[tuple[str, str]]]:
         """(frames of a G1Motion with any robot-robot contact, the body pairs involved)."""
@@ -86,6 +90,11 @@ _SIDES = ("left", "right")
 _ROLL = {s: (JOINT_INDEX[f"{s}_shoulder_roll"], sign) for s, sign in zip(_SIDES, (1, -1))}
 
 
+def _arm_side(body_name: str) -> int:
+    """0 for a link of the left forearm or hand, 1 for the right's, -1 for any other body."""
+    return _SIDES.index(body_name.split("_", 1)[0]) if body_name in ARM_LINKS else -1
+
+
 @dataclass(frozen=True)
 class ClearanceConfig:
     margin: float = 0.02  # m kept between a forearm or hand and the body or the other arm
@@ -99,44 +108,29 @@ class HandClearance:
 
     def __init__(self, config: ClearanceConfig = ClearanceConfig()):
         self.config = config
-        self.model = m = load_model()  # a copy of the compiled robot (compiling takes 1 s)
+        self.checker = SelfCollisionChecker()
+        m = self.checker.model
         m.geom_contype[m.geom_bodyid == 0] = 0  # the robot's own contacts only: no floor
         m.geom_conaffinity[m.geom_bodyid == 0] = 0
-        self.index = RobotIndex.of(m)
-        self.data = mujoco.MjData(m)
-        sides = [self._side(b) for b in range(m.nbody)]
-        # Per geom: 0 left arm, 1 right arm, -1 neither (an index into _SIDES).
-        self._geom_side = np.array([_SIDES.index(sides[b]) if sides[b] else -1
-                                    for b in m.geom_bodyid])  # fmt: skip
+        # Per geom: 0 on the left arm's forearm or hand, 1 on the right's, -1 elsewhere.
+        body_side = [_arm_side(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b))
+                     for b in range(m.nbody)]  # fmt: skip
+        self._geom_side = np.asarray(body_side)[m.geom_bodyid]
         # Contacts are reported up to `margin` apart: a margin on the arm geoms does that.
-        arm_geoms = np.flatnonzero((self._geom_side >= 0) & (m.geom_contype > 0))
-        m.geom_margin[arm_geoms] = config.margin
+        m.geom_margin[self._geom_side >= 0] = config.margin
+        self._qpos = np.concatenate([[0.0, 0.0, HOME_PELVIS_HEIGHT, 1.0, 0.0, 0.0, 0.0],
+                                     home_pose()])  # fmt: skip
         # A turn ends at the rest pose, which must stay as it is.
         if any(self.shortfall(home_pose()).values()):
             raise ValueError(f"a clearance of {config.margin} m reaches the rest pose's arms")
 
-    def _side(self, body: int) -> str | None:
-        """Which arm a body belongs to (walking up to the shoulder), or None."""
-        m = self.model
-        while body > 0:
-            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body)
-            for side in _SIDES:
-                if name == f"{side}_shoulder_pitch_link":
-                    return side
-            body = int(m.body_parentid[body])
-        return None
-
     def shortfall(self, joint_pos: np.ndarray) -> dict[str, float]:
         """How far (m) each arm is inside the margin at one pose (0 where it is clear)."""
-        m, d, cfg = self.model, self.data, self.config
-        d.qpos[:3] = (0.0, 0.0, HOME_PELVIS_HEIGHT)
-        d.qpos[3:7] = (1.0, 0.0, 0.0, 0.0)
-        d.qpos[self.index.qpos_adr] = joint_pos
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_collision(m, d)
+        self._qpos[7:] = joint_pos
+        contact = self.checker.collide(self._qpos).contact  # arrays over the active contacts
+        missing = self.config.margin - contact.dist
         out = dict.fromkeys(_SIDES, 0.0)
-        missing = cfg.margin - d.contact.dist  # arrays over the active contacts
-        for geoms in (d.contact.geom1, d.contact.geom2):
+        for geoms in (contact.geom1, contact.geom2):
             side = self._geom_side[geoms]
             for k, name in enumerate(_SIDES):
                 hit = missing[side == k]

@@ -36,7 +36,7 @@ _FLOOR, _FEET, _BODY, _ARMS = 1, 2, 4, 8
 _BODY_LINKS = ("pelvis", "torso_link", "left_hip_roll_link", "right_hip_roll_link",
                "left_hip_yaw_link", "right_hip_yaw_link")  # fmt: skip
 # Distal arm links (forearm, wrist, hand) that may hit the body or each other.
-_ARM_LINKS = tuple(
+ARM_LINKS = tuple(
     f"{side}_{link}"
     for side in ("left", "right")
     for link in ("elbow_link", "wrist_roll_link", "wrist_pitch_link", "wrist_yaw_link")
@@ -123,7 +123,7 @@ def _set_actuators(spec: mujoco.MjSpec, g) -> None:
 
 def _set_contacts(spec: mujoco.MjSpec, config: RobotConfig) -> None:
     body_links = set(_BODY_LINKS)
-    arm_links = set(_ARM_LINKS)
+    arm_links = set(ARM_LINKS)
     feet = set(FOOT_BODIES)
     for geom in spec.geoms:
         body = geom.parent.name if geom.parent is not None else "world"
