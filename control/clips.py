@@ -7,7 +7,8 @@ Sources, each optional except the procedural gestures:
   pelvis fixed) cut into windows,
 - any directory of G1Motion .npz files a user adds (e.g. retargeted BVH).
 The held-out split never enters training: whole G1 Moves files (every fifth, by name), random
-gestures from a separate seed range, and user clips by a stable hash of the file name.
+gestures from a separate seed range, and user clips by a stable hash of the file name. A third
+split, `validation_clips`, is for choosing between trained policies.
 
 A clip is *executable* when the G1's motors can produce it at all: with the pelvis held still
 (no balance to keep), the waist and arm torques that inverse dynamics asks for stay within the
@@ -173,11 +174,13 @@ def blend_from_home(motion: G1Motion, seconds: float = 0.6) -> G1Motion:
     )
 
 
-def windows(motion: G1Motion, seconds: float, name: str, source: str) -> list[Clip]:
-    """Cut a motion into consecutive windows of `seconds` (the tail kept if >= half a window)."""
+def windows(motion: G1Motion, seconds: float, name: str, source: str,
+            offset: float = 0.0) -> list[Clip]:  # fmt: skip
+    """Cut a motion into consecutive windows of `seconds` from `offset` s on (the tail kept if
+    >= half a window)."""
     n = int(round(seconds * motion.fps))
     out = []
-    for i, start in enumerate(range(0, motion.num_frames, n)):
+    for i, start in enumerate(range(int(round(offset * motion.fps)), motion.num_frames, n)):
         part = motion.slice(start, start + n + 1)
         if part.num_frames >= n // 2:
             out.append(Clip(f"{name}#{i}", blend_from_home(part), source))
@@ -194,8 +197,10 @@ def _held_out_by_name(name: str, every: int = 5) -> bool:
     return int(hashlib.sha1(name.encode()).hexdigest(), 16) % every == 0
 
 
-def g1_moves_clips(root: Path, held_out: bool, seconds: float = 10.0) -> list[Clip]:
-    """G1 Moves upper bodies in windows; every fifth file (sorted by name) is held out."""
+def g1_moves_clips(root: Path, held_out: bool, seconds: float = 10.0,
+                   offset: float = 0.0) -> list[Clip]:  # fmt: skip
+    """G1 Moves upper bodies in windows from `offset` s on; every fifth file (sorted by name)
+    is held out."""
     from gesture.motion_csv import load_csv
 
     files = sorted(root.glob("*/*.csv"))
@@ -204,7 +209,8 @@ def g1_moves_clips(root: Path, held_out: bool, seconds: float = 10.0) -> list[Cl
         if (i % 5 == 2) != held_out:
             continue
         m = upper_body(load_csv(f).resample(REFERENCE_FPS))
-        clips += windows(m, seconds, f"g1moves/{f.stem}", "g1-moves")
+        tag = f"@{offset:g}s" if offset else ""
+        clips += windows(m, seconds, f"g1moves/{f.stem}{tag}", "g1-moves", offset)
     return clips
 
 
@@ -257,4 +263,24 @@ def held_out_clips(n_random: int = 30, g1_moves: Path | None = None,
         clips += g1_moves_clips(root, held_out=True)
     for d in extra_dirs:
         clips += user_clips(d, held_out=True)
+    return clips
+
+
+VALIDATION_SEED0 = 300_000
+
+
+def validation_clips(n_random: int = 30, g1_moves: Path | None = None) -> list[Clip]:
+    """Clips for choosing between trained policies (snapshots, settings) without looking at
+    the held-out split, which is kept for the final score.
+
+    Brisk random gestures from a seed range of their own (tempo 1.0-1.6, the held-out 0.7-1.3)
+    and the G1 Moves *training* files cut into windows 5 s later than the trainer cuts them:
+    the same motions, so this part measures the policy on new cuts of what it trained on, not
+    on new motion. (Session 10 picked snapshots on this set; the pick did not carry over to
+    the held-out falls, see the README.)"""
+    clips = [Clip(f"random/{s}", random_gesture(s, tempo=1.0 + 0.6 * (s % 5) / 4), "random")
+             for s in range(VALIDATION_SEED0, VALIDATION_SEED0 + n_random)]  # fmt: skip
+    root = g1_moves if g1_moves is not None else g1_moves_dir()
+    if root is not None:
+        clips += g1_moves_clips(root, held_out=False, offset=5.0)
     return clips

@@ -381,3 +381,61 @@ def test_track_records_the_clip_and_names_a_self_contact(tmp_path, monkeypatch, 
     err = " ".join(capsys.readouterr().err.split())  # the console wraps long lines
     assert "robot stayed up" in err and out.is_file() and out.stat().st_size > 0
     assert re.search(r"puts \w+_hip_roll_link and \w+_wrist_yaw_link \d+ mm into each other", err), err
+
+
+def test_validation_clips_are_new_cuts_and_new_seeds_never_the_held_out_ones(tmp_path):
+    from control.clips import VALIDATION_SEED0, g1_moves_clips, held_out_clips, validation_clips
+    from gesture.motion_csv import save_csv
+
+    # A G1 Moves-like tree: five 16 s files, of which the third (sorted) is held out.
+    for k in range(5):
+        (tmp_path / "moves").mkdir(exist_ok=True)
+        save_csv(random_gesture(k, seconds=16.0), tmp_path / "moves" / f"m{k}.csv")
+    training = g1_moves_clips(tmp_path, held_out=False)
+    validation = validation_clips(n_random=2, g1_moves=tmp_path)
+    held_out = held_out_clips(n_random=2, g1_moves=tmp_path)
+    names = lambda cs: {c.name for c in cs}  # noqa: E731
+    assert not names(validation) & names(held_out) and not names(validation) & names(training)
+    assert [c.name for c in validation[:2]] == [f"random/{VALIDATION_SEED0}",
+                                                f"random/{VALIDATION_SEED0 + 1}"]  # fmt: skip
+    moves = [c for c in validation if c.source == "g1-moves"]
+    # The training files only (m2 is held out), each cut from 5 s on (one window: the CSV
+    # reads as 60 fps, so a file is 13.3 s long).
+    assert [c.name for c in moves] == [f"g1moves/m{k}@5s#0" for k in (0, 1, 3, 4)]
+    first = next(c for c in training if c.name == "g1moves/m0#0")
+    blend = 30  # both clips start with a 0.6 s move in from home
+    np.testing.assert_allclose(moves[0].motion.joint_pos[blend], first.motion.joint_pos[blend + 250],
+                               atol=1e-6)  # fmt: skip
+
+
+def test_bench_summary_without_baseline_runs_reports_the_policy_only():
+    from agent.commands.tracker import _summarize
+
+    frames, e = 50, np.full(29, 0.02)
+    cond = {"fell": False, "sq": (frames * e**2).tolist(), "err": (frames * e).tolist(),
+            "root_sq": [0.0, 0.0, 0.0], "frames": frames, "ms_per_step": 1.0}  # fmt: skip
+    results = [{"index": 0, "policy_ms": 0.3, "self_contact": None,
+                "conditions": {f"{c}/policy": cond for c in ("nominal", "randomized", "push")}}]
+    m = _summarize(results, ["a"])
+    assert m["rmse_mean"] == pytest.approx(0.02) and m["randomized_rmse_mean"] == pytest.approx(0.02)
+    assert m["fall_rate"] == 0.0 and m["push_survival"] == 1.0
+    assert not [k for k in m if "baseline" in k or "both_upright" in k]
+
+
+def test_bench_tracker_scores_a_users_clips_policy_only(tmp_path, monkeypatch, capsys):
+    import json
+    import sys
+
+    from agent import cli
+
+    random_gesture(7, seconds=2.0).save(tmp_path / "calm.npz")
+    monkeypatch.setattr(sys, "argv", ["g1talk", "bench", "tracker", "--motions", str(tmp_path),
+                                      "--policy-only", "--workers", "1", "--json"])  # fmt: skip
+    cli.main()
+    m = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert m["clips"] == 1 and m["fall_rate"] == 0.0 and 0.0 < m["rmse_mean"] < 0.05
+    assert "baseline_rmse_mean" not in m and m["all_clips_clips"] == 1
+    monkeypatch.setattr(sys, "argv", ["g1talk", "bench", "tracker", "--split", "test"])
+    with pytest.raises(SystemExit) as exit_:
+        cli.main()
+    assert exit_.value.code == 2 and "--split 'test'" in capsys.readouterr().err

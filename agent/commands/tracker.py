@@ -130,6 +130,10 @@ def bench_tracker(
     all_clips: bool = typer.Option(False, "--all-clips",
                                    help="Score every clip, also those the motors cannot execute."),
     workers: int = typer.Option(2, help="Processes (clips are split between them)."),
+    split: str = typer.Option("held-out", help="Clips without --motions: 'held-out' (the "
+                              "score) or 'validation' (for choosing between snapshots)."),
+    policy_only: bool = typer.Option(False, "--policy-only",
+                                     help="Skip the baseline (half the time; for snapshots)."),
     seed: int = typer.Option(0),
 ) -> None:
     """Policy vs baseline on held-out clips: nominal, randomized physics, and a 40 N push.
@@ -139,7 +143,10 @@ def bench_tracker(
     """
     from concurrent.futures import ProcessPoolExecutor
 
-    from control.clips import held_out_clips, motor_demands, user_clips
+    from control.clips import held_out_clips, motor_demands, user_clips, validation_clips
+
+    if split not in ("held-out", "validation"):
+        raise UserError(f"--split {split!r}: use 'held-out' or 'validation'")
 
     if motions is not None:
         if not motions.is_dir():
@@ -150,15 +157,20 @@ def bench_tracker(
     else:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            clips = held_out_clips(random_clips)
+            if split == "validation":
+                clips = validation_clips()
+            else:
+                clips = held_out_clips(random_clips)
     names = [c.name for c in clips]
     demands = motor_demands(clips)
     rejected = [(c, d) for c, d in zip(clips, demands) if not d.executable]
     scored = {i for i, d in enumerate(demands) if all_clips or d.executable}
-    console.print(f"evaluating {len(clips)} held-out clips with {workers} worker(s); "
+    console.print(f"evaluating {len(clips)} {'' if motions else split + ' '}clips with "
+                  f"{workers} worker(s); "
                   f"{len(rejected)} ask more than the motors can give"
                   f"{'' if all_clips else ' (reported apart)'}")  # fmt: skip
-    jobs = [(i, c.motion, str(checkpoint) if checkpoint else None, seed + i)
+    controllers = ("policy",) if policy_only else ("policy", "baseline")
+    jobs = [(i, c.motion, str(checkpoint) if checkpoint else None, seed + i, controllers)
             for i, c in enumerate(clips)]  # fmt: skip
     results = []
     t0 = time.time()
@@ -172,20 +184,24 @@ def bench_tracker(
     metrics["not_executable_clips"] = len(rejected)
     for key in ("clips", "fall_rate", "baseline_fall_rate", "rmse_mean", "baseline_rmse_mean",
                 "push_survival", "baseline_push_survival"):  # fmt: skip
-        metrics[f"all_clips_{key}"] = everything[key]
+        if key in everything:
+            metrics[f"all_clips_{key}"] = everything[key]
     metrics["not_executable"] = {c.name: {"torque": d.torque, "speed": d.speed}
                                  for c, d in rejected}  # fmt: skip
     metrics["wall_s"] = round(time.time() - t0, 1)
     if not json_out:
-        table = Table(title="Tracking RMSE (rad), held-out clips, nominal physics")
+        where = "user" if motions else split
+        table = Table(title=f"Tracking RMSE (rad), {where} clips, nominal physics")
         for col in ("joint", "policy", "policy offset", "baseline", "baseline offset",
                     "paper Table 2"):  # fmt: skip
             table.add_column(col)
+        cell = lambda key, name, fmt: (f"{metrics[key][name]:{fmt}}"  # noqa: E731
+                                       if key in metrics else "-")  # fmt: skip
         for j, name in enumerate(G1_JOINTS):
-            table.add_row(name, f"{metrics['rmse_per_joint'][name]:.4f}",
-                          f"{metrics['offset_per_joint'][name]:+.4f}",
-                          f"{metrics['baseline_rmse_per_joint'][name]:.4f}",
-                          f"{metrics['baseline_offset_per_joint'][name]:+.4f}",
+            table.add_row(name, cell("rmse_per_joint", name, ".4f"),
+                          cell("offset_per_joint", name, "+.4f"),
+                          cell("baseline_rmse_per_joint", name, ".4f"),
+                          cell("baseline_offset_per_joint", name, "+.4f"),
                           f"{PAPER_TABLE2[j]:.4f}")  # fmt: skip
         Console().print(table)
     print(json.dumps(metrics))
@@ -201,12 +217,12 @@ def _evaluate_clip(job) -> dict:
     from control.sim import G1Sim
 
     torch.set_num_threads(1)
-    i, motion, checkpoint, seed = job
+    i, motion, checkpoint, seed, controllers = job
     out = {}
     rng = np.random.default_rng(seed)
     rand = Randomization()
     for cond in ("nominal", "randomized", "push"):
-        for ctl_name in ("policy", "baseline"):
+        for ctl_name in controllers:
             sim = G1Sim()
             kwargs = {"checkpoint": checkpoint} if ctl_name == "policy" else {}
             # The controller is built on the nominal model (its inverse dynamics keep that
@@ -218,6 +234,7 @@ def _evaluate_clip(job) -> dict:
                 randomize_model(sim.model, _nominal_model(), crng, rand)
                 sim.latency_substeps = int(crng.integers(0, 3))
             if cond == "push":
+                # Drawn per controller, policy first: --policy-only pushes the policy as before.
                 t_push = rng.uniform(0.3, 0.7) * motion.duration
                 side = 1.0 if rng.random() < 0.5 else -1.0
                 push = Push(np.array([0.0, 40.0 * side, 0.0]), start=t_push, duration=0.2)
@@ -282,31 +299,34 @@ def _per_joint(values: np.ndarray) -> dict[str, float]:
     return {n: round(float(v), 5) for n, v in zip(G1_JOINTS, values)}
 
 
+def _controller_metrics(results: list[dict], ctl: str) -> dict:
+    """One controller's scores, keyed as for the policy (the caller prefixes the baseline's)."""
+    nominal, randomized = _pool(results, f"nominal/{ctl}"), _pool(results, f"randomized/{ctl}")
+    return {
+        "rmse_mean": round(float(nominal.rmse.mean()), 5),
+        "rmse_per_joint": _per_joint(nominal.rmse),
+        # The signed mean error: the part of the RMSE that is a stance the controller holds
+        # rather than lag or noise.
+        "offset_per_joint": _per_joint(nominal.offset),
+        "root_pos_rmse": [round(float(v), 5) for v in nominal.root_rmse],
+        "fall_rate": round(nominal.fall_rate, 4),
+        "randomized_rmse_mean": round(float(randomized.rmse.mean()), 5),
+        "randomized_fall_rate": round(randomized.fall_rate, 4),
+        "push_survival": round(1.0 - _pool(results, f"push/{ctl}").fall_rate, 4),
+    }
+
+
 def _summarize(results: list[dict], names: list[str]) -> dict:
-    policy, baseline = _pool(results, "nominal/policy"), _pool(results, "nominal/baseline")
-    rand_policy = _pool(results, "randomized/policy")
-    rand_baseline = _pool(results, "randomized/baseline")
-    push_policy, push_baseline = _pool(results, "push/policy"), _pool(results, "push/baseline")
+    """The benchmark's JSON; without baseline runs (--policy-only) the policy's part only."""
+    policy = _controller_metrics(results, "policy")
+    with_baseline = "nominal/baseline" in results[0]["conditions"] if results else False
+    baseline = _controller_metrics(results, "baseline") if with_baseline else {}
+    baseline.pop("root_pos_rmse", None)
     fell_names = [names[r["index"]] for r in results if r["conditions"]["nominal/policy"]["fell"]]
     return {
         "clips": len(results),
-        "rmse_mean": round(float(policy.rmse.mean()), 5),
-        "rmse_per_joint": _per_joint(policy.rmse),
-        # The signed mean error: the part of the RMSE that is a stance the policy holds
-        # rather than lag or noise.
-        "offset_per_joint": _per_joint(policy.offset),
-        "root_pos_rmse": [round(float(v), 5) for v in policy.root_rmse],
-        "fall_rate": round(policy.fall_rate, 4),
-        "baseline_rmse_mean": round(float(baseline.rmse.mean()), 5),
-        "baseline_rmse_per_joint": _per_joint(baseline.rmse),
-        "baseline_offset_per_joint": _per_joint(baseline.offset),
-        "baseline_fall_rate": round(baseline.fall_rate, 4),
-        "randomized_rmse_mean": round(float(rand_policy.rmse.mean()), 5),
-        "randomized_fall_rate": round(rand_policy.fall_rate, 4),
-        "baseline_randomized_rmse_mean": round(float(rand_baseline.rmse.mean()), 5),
-        "baseline_randomized_fall_rate": round(rand_baseline.fall_rate, 4),
-        "push_survival": round(1.0 - push_policy.fall_rate, 4),
-        "baseline_push_survival": round(1.0 - push_baseline.fall_rate, 4),
+        **policy,
+        **{f"baseline_{k}": v for k, v in baseline.items()},
         "policy_ms": round(float(np.mean([r["policy_ms"] for r in results])), 4),
         "policy_fell_on": fell_names[:20],
         # References that drive a hand into the robot's own body (control.clearance.self_contact):
@@ -314,8 +334,8 @@ def _summarize(results: list[dict], names: list[str]) -> dict:
         "self_contact_clips": sum(r["self_contact"] is not None for r in results),
         "self_contact": {names[r["index"]]: r["self_contact"] for r in results
                          if r["self_contact"] is not None},  # fmt: skip
-        **_both_upright(results, "nominal", ""),
-        **_both_upright(results, "randomized", "randomized_"),
+        **(_both_upright(results, "nominal", "") if with_baseline else {}),
+        **(_both_upright(results, "randomized", "randomized_") if with_baseline else {}),
     }
 
 
