@@ -404,8 +404,8 @@ def test_validation_clips_are_new_cuts_and_new_seeds_never_the_held_out_ones(tmp
     assert [c.name for c in moves] == [f"g1moves/m{k}@5s#0" for k in (0, 1, 3, 4)]
     first = next(c for c in training if c.name == "g1moves/m0#0")
     blend = 30  # both clips start with a 0.6 s move in from home
-    np.testing.assert_allclose(moves[0].motion.joint_pos[blend], first.motion.joint_pos[blend + 250],
-                               atol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(moves[0].motion.joint_pos[blend],
+                               first.motion.joint_pos[blend + 250], atol=1e-6)  # fmt: skip
 
 
 def test_bench_summary_without_baseline_runs_reports_the_policy_only():
@@ -417,7 +417,8 @@ def test_bench_summary_without_baseline_runs_reports_the_policy_only():
     results = [{"index": 0, "policy_ms": 0.3, "self_contact": None,
                 "conditions": {f"{c}/policy": cond for c in ("nominal", "randomized", "push")}}]
     m = _summarize(results, ["a"])
-    assert m["rmse_mean"] == pytest.approx(0.02) and m["randomized_rmse_mean"] == pytest.approx(0.02)
+    assert m["rmse_mean"] == pytest.approx(0.02)
+    assert m["randomized_rmse_mean"] == pytest.approx(0.02)
     assert m["fall_rate"] == 0.0 and m["push_survival"] == 1.0
     assert not [k for k in m if "baseline" in k or "both_upright" in k]
 
@@ -434,7 +435,7 @@ def test_bench_tracker_scores_a_users_clips_policy_only(tmp_path, monkeypatch, c
     cli.main()
     m = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert m["clips"] == 1 and m["fall_rate"] == 0.0 and 0.0 < m["rmse_mean"] < 0.05
-    assert "baseline_rmse_mean" not in m and m["all_clips_clips"] == 1
+    assert "baseline_rmse_mean" not in m and "all_clips_clips" not in m
     monkeypatch.setattr(sys, "argv", ["g1talk", "bench", "tracker", "--split", "test"])
     with pytest.raises(SystemExit) as exit_:
         cli.main()

@@ -133,7 +133,8 @@ def bench_tracker(
     split: str = typer.Option("held-out", help="Clips without --motions: 'held-out' (the "
                               "score) or 'validation' (for choosing between snapshots)."),
     policy_only: bool = typer.Option(False, "--policy-only",
-                                     help="Skip the baseline (half the time; for snapshots)."),
+                                     help="The policy on the executable clips only (for "
+                                     "choosing snapshots: a third of the time or less)."),
     seed: int = typer.Option(0),
 ) -> None:
     """Policy vs baseline on held-out clips: nominal, randomized physics, and a 40 N push.
@@ -165,13 +166,13 @@ def bench_tracker(
     demands = motor_demands(clips)
     rejected = [(c, d) for c, d in zip(clips, demands) if not d.executable]
     scored = {i for i, d in enumerate(demands) if all_clips or d.executable}
+    others = "" if all_clips else " (skipped)" if policy_only else " (reported apart)"
     console.print(f"evaluating {len(clips)} {'' if motions else split + ' '}clips with "
-                  f"{workers} worker(s); "
-                  f"{len(rejected)} ask more than the motors can give"
-                  f"{'' if all_clips else ' (reported apart)'}")  # fmt: skip
+                  f"{workers} worker(s); {len(rejected)} ask more than the motors can give"
+                  f"{others}")  # fmt: skip
     controllers = ("policy",) if policy_only else ("policy", "baseline")
     jobs = [(i, c.motion, str(checkpoint) if checkpoint else None, seed + i, controllers)
-            for i, c in enumerate(clips)]  # fmt: skip
+            for i, c in enumerate(clips) if i in scored or not policy_only]  # fmt: skip
     results = []
     t0 = time.time()
     with ProcessPoolExecutor(max_workers=workers) as pool, Progress(console=console) as bar:
@@ -184,7 +185,7 @@ def bench_tracker(
     metrics["not_executable_clips"] = len(rejected)
     for key in ("clips", "fall_rate", "baseline_fall_rate", "rmse_mean", "baseline_rmse_mean",
                 "push_survival", "baseline_push_survival"):  # fmt: skip
-        if key in everything:
+        if key in everything and not policy_only:
             metrics[f"all_clips_{key}"] = everything[key]
     metrics["not_executable"] = {c.name: {"torque": d.torque, "speed": d.speed}
                                  for c, d in rejected}  # fmt: skip
