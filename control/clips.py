@@ -204,12 +204,12 @@ def g1_moves_clips(root: Path, held_out: bool, seconds: float = 10.0,
     from gesture.motion_csv import load_csv
 
     files = sorted(root.glob("*/*.csv"))
+    tag = f"@{offset:g}s" if offset else ""  # windows cut elsewhere get names of their own
     clips = []
     for i, f in enumerate(files):
         if (i % 5 == 2) != held_out:
             continue
         m = upper_body(load_csv(f).resample(REFERENCE_FPS))
-        tag = f"@{offset:g}s" if offset else ""
         clips += windows(m, seconds, f"g1moves/{f.stem}{tag}", "g1-moves", offset)
     return clips
 
@@ -236,9 +236,16 @@ def user_clips(directory: Path, held_out: bool) -> list[Clip]:
     return clips
 
 
+# Seed ranges of the random gestures: training from 0, held-out and validation from these.
+HELD_OUT_SEED0 = 100_000
+VALIDATION_SEED0 = 300_000
+
+
 def training_clips(n_random: int = 200, g1_moves: Path | None = None,
                    extra_dirs: tuple[Path, ...] = ()) -> list[Clip]:  # fmt: skip
     """Everything the tracker trains on: the executable clips of every source."""
+    if n_random > HELD_OUT_SEED0:
+        raise UserError(f"{n_random} random gestures would reach the held-out seeds")
     clips = [Clip(f"random/{s}", random_gesture(s, tempo=0.7 + 0.6 * (s % 5) / 4), "random")
              for s in range(n_random)]  # fmt: skip
     clips += library_clips()
@@ -250,12 +257,11 @@ def training_clips(n_random: int = 200, g1_moves: Path | None = None,
     return split_executable(clips)[0]
 
 
-HELD_OUT_SEED0 = 100_000
-
-
 def held_out_clips(n_random: int = 30, g1_moves: Path | None = None,
                    extra_dirs: tuple[Path, ...] = ()) -> list[Clip]:  # fmt: skip
     """Clips the tracker never trains on, for the benchmark."""
+    if n_random > VALIDATION_SEED0 - HELD_OUT_SEED0:
+        raise UserError(f"{n_random} held-out random gestures would reach the validation seeds")
     clips = [Clip(f"random/{s}", random_gesture(s, tempo=0.7 + 0.6 * (s % 5) / 4), "random")
              for s in range(HELD_OUT_SEED0, HELD_OUT_SEED0 + n_random)]  # fmt: skip
     root = g1_moves if g1_moves is not None else g1_moves_dir()
@@ -265,8 +271,6 @@ def held_out_clips(n_random: int = 30, g1_moves: Path | None = None,
         clips += user_clips(d, held_out=True)
     return clips
 
-
-VALIDATION_SEED0 = 300_000
 
 
 def validation_clips(n_random: int = 30, g1_moves: Path | None = None) -> list[Clip]:
@@ -278,6 +282,8 @@ def validation_clips(n_random: int = 30, g1_moves: Path | None = None) -> list[C
     the same motions, so this part measures the policy on new cuts of what it trained on, not
     on new motion. (Session 10 picked snapshots on this set; the pick did not carry over to
     the held-out falls, see the README.)"""
+    if n_random > VALIDATION_SEED0:
+        raise UserError(f"{n_random} validation random gestures are more than the seed range")
     clips = [Clip(f"random/{s}", random_gesture(s, tempo=1.0 + 0.6 * (s % 5) / 4), "random")
              for s in range(VALIDATION_SEED0, VALIDATION_SEED0 + n_random)]  # fmt: skip
     root = g1_moves if g1_moves is not None else g1_moves_dir()

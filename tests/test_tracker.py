@@ -323,6 +323,13 @@ def test_bench_summary_pools_rmse_and_offset_over_frames():
                {"index": 1, "policy_ms": 0.5, "self_contact": hand_in_hip,
                 "conditions": {k: cond(0.01, 300, fell=True) for k in keys}}]  # fmt: skip
     m = _summarize(results, ["a", "b"])
+    per_controller = {"rmse_mean", "rmse_per_joint", "offset_per_joint", "fall_rate",
+                      "randomized_rmse_mean", "randomized_fall_rate", "push_survival"}
+    assert set(m) == per_controller | {f"baseline_{k}" for k in per_controller} | {
+        "clips", "root_pos_rmse", "policy_ms", "policy_fell_on", "self_contact_clips",
+        "self_contact", "both_upright_clips", "both_upright_rmse_mean",
+        "baseline_both_upright_rmse_mean", "randomized_both_upright_clips",
+        "randomized_both_upright_rmse_mean", "baseline_randomized_both_upright_rmse_mean"}
     assert m["rmse_mean"] == pytest.approx(np.sqrt((100 * 0.03**2 + 300 * 0.01**2) / 400), abs=1e-5)
     assert m["offset_per_joint"]["left_knee"] == pytest.approx(0.015, abs=1e-6)
     assert m["baseline_offset_per_joint"]["right_elbow"] == pytest.approx(0.015, abs=1e-6)
@@ -388,8 +395,8 @@ def test_validation_clips_are_new_cuts_and_new_seeds_never_the_held_out_ones(tmp
     from gesture.motion_csv import save_csv
 
     # A G1 Moves-like tree: five 16 s files, of which the third (sorted) is held out.
+    (tmp_path / "moves").mkdir()
     for k in range(5):
-        (tmp_path / "moves").mkdir(exist_ok=True)
         save_csv(random_gesture(k, seconds=16.0), tmp_path / "moves" / f"m{k}.csv")
     training = g1_moves_clips(tmp_path, held_out=False)
     validation = validation_clips(n_random=2, g1_moves=tmp_path)
@@ -416,7 +423,7 @@ def test_bench_summary_without_baseline_runs_reports_the_policy_only():
             "root_sq": [0.0, 0.0, 0.0], "frames": frames, "ms_per_step": 1.0}  # fmt: skip
     results = [{"index": 0, "policy_ms": 0.3, "self_contact": None,
                 "conditions": {f"{c}/policy": cond for c in ("nominal", "randomized", "push")}}]
-    m = _summarize(results, ["a"])
+    m = _summarize(results, ["a"], with_baseline=False)
     assert m["rmse_mean"] == pytest.approx(0.02)
     assert m["randomized_rmse_mean"] == pytest.approx(0.02)
     assert m["fall_rate"] == 0.0 and m["push_survival"] == 1.0
@@ -429,14 +436,24 @@ def test_bench_tracker_scores_a_users_clips_policy_only(tmp_path, monkeypatch, c
 
     from agent import cli
 
-    random_gesture(7, seconds=2.0).save(tmp_path / "calm.npz")
+    from gesture.motion import G1Motion
+
+    calm = random_gesture(7, seconds=2.0)
+    calm.save(tmp_path / "calm.npz")
+    # The same keyframes five times faster: more than the motors can give, so it is skipped.
+    fast = G1Motion(calm.fps * 5, calm.root_pos, calm.root_quat, calm.joint_pos).resample(calm.fps)
+    fast.save(tmp_path / "fast.npz")
     monkeypatch.setattr(sys, "argv", ["g1talk", "bench", "tracker", "--motions", str(tmp_path),
                                       "--policy-only", "--workers", "1", "--json"])  # fmt: skip
     cli.main()
     m = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert m["clips"] == 1 and m["fall_rate"] == 0.0 and 0.0 < m["rmse_mean"] < 0.05
+    assert m["clips"] == 1 and m["not_executable_clips"] == 1 and list(m["not_executable"]) == [
+        "user/fast"]
+    assert m["fall_rate"] == 0.0 and 0.0 < m["rmse_mean"] < 0.05
     assert "baseline_rmse_mean" not in m and "all_clips_clips" not in m
-    monkeypatch.setattr(sys, "argv", ["g1talk", "bench", "tracker", "--split", "test"])
-    with pytest.raises(SystemExit) as exit_:
-        cli.main()
-    assert exit_.value.code == 2 and "--split 'test'" in capsys.readouterr().err
+    for bad, says in ((["--split", "test"], "--split 'test'"),
+                      (["--motions", str(tmp_path), "--split", "validation"], "leave out --split")):
+        monkeypatch.setattr(sys, "argv", ["g1talk", "bench", "tracker", *bad])
+        with pytest.raises(SystemExit) as exit_:
+            cli.main()
+        assert exit_.value.code == 2 and says in capsys.readouterr().err

@@ -126,7 +126,8 @@ def bench_tracker(
     json_out: bool = typer.Option(False, "--json"),
     motions: Path | None = typer.Option(None, help="Directory of G1Motion clips to evaluate."),
     checkpoint: Path | None = typer.Option(None, help="Tracker checkpoint (default: shipped)."),
-    random_clips: int = typer.Option(45, help="Held-out random gestures (without --motions)."),
+    random_clips: int | None = typer.Option(None, help="Random gestures in the split (default: "
+                                            "45 held-out, 30 validation)."),
     all_clips: bool = typer.Option(False, "--all-clips",
                                    help="Score every clip, also those the motors cannot execute."),
     workers: int = typer.Option(2, help="Processes (clips are split between them)."),
@@ -134,13 +135,15 @@ def bench_tracker(
                               "score) or 'validation' (for choosing between snapshots)."),
     policy_only: bool = typer.Option(False, "--policy-only",
                                      help="The policy on the executable clips only (for "
-                                     "choosing snapshots: a third of the time or less)."),
+                                     "choosing snapshots: a third of the time or less; "
+                                     "--all-clips adds the others)."),
     seed: int = typer.Option(0),
 ) -> None:
     """Policy vs baseline on held-out clips: nominal, randomized physics, and a 40 N push.
 
     Scored on the clips the G1's motors can execute (control.clips.motor_demand); the others
-    are run too and reported apart (`all_clips_*`), or scored with --all-clips.
+    are run too and reported apart (`all_clips_*`), or scored with --all-clips. To choose
+    between snapshots without looking at the held-out clips: --split validation --policy-only.
     """
     from concurrent.futures import ProcessPoolExecutor
 
@@ -148,6 +151,8 @@ def bench_tracker(
 
     if split not in ("held-out", "validation"):
         raise UserError(f"--split {split!r}: use 'held-out' or 'validation'")
+    if motions is not None and (split != "held-out" or random_clips is not None):
+        raise UserError("--motions scores the clips given: leave out --split and --random-clips")
 
     if motions is not None:
         if not motions.is_dir():
@@ -159,9 +164,9 @@ def bench_tracker(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             if split == "validation":
-                clips = validation_clips()
+                clips = validation_clips(30 if random_clips is None else random_clips)
             else:
-                clips = held_out_clips(random_clips)
+                clips = held_out_clips(45 if random_clips is None else random_clips)
     names = [c.name for c in clips]
     demands = motor_demands(clips)
     rejected = [(c, d) for c, d in zip(clips, demands) if not d.executable]
@@ -173,6 +178,8 @@ def bench_tracker(
     controllers = ("policy",) if policy_only else ("policy", "baseline")
     jobs = [(i, c.motion, str(checkpoint) if checkpoint else None, seed + i, controllers)
             for i, c in enumerate(clips) if i in scored or not policy_only]  # fmt: skip
+    if not jobs:
+        raise UserError("none of the clips is within the motors' limits; --all-clips scores them")
     results = []
     t0 = time.time()
     with ProcessPoolExecutor(max_workers=workers) as pool, Progress(console=console) as bar:
@@ -180,12 +187,13 @@ def bench_tracker(
         for r in pool.map(_evaluate_clip, jobs):
             results.append(r)
             bar.advance(task)
-    metrics = _summarize([r for r in results if r["index"] in scored], names)
-    everything = _summarize(results, names)
+    with_baseline = not policy_only
+    metrics = _summarize([r for r in results if r["index"] in scored], names, with_baseline)
     metrics["not_executable_clips"] = len(rejected)
-    for key in ("clips", "fall_rate", "baseline_fall_rate", "rmse_mean", "baseline_rmse_mean",
-                "push_survival", "baseline_push_survival"):  # fmt: skip
-        if key in everything and not policy_only:
+    if with_baseline:
+        everything = _summarize(results, names)
+        for key in ("clips", "fall_rate", "baseline_fall_rate", "rmse_mean", "baseline_rmse_mean",
+                    "push_survival", "baseline_push_survival"):  # fmt: skip
             metrics[f"all_clips_{key}"] = everything[key]
     metrics["not_executable"] = {c.name: {"torque": d.torque, "speed": d.speed}
                                  for c, d in rejected}  # fmt: skip
@@ -317,12 +325,11 @@ def _controller_metrics(results: list[dict], ctl: str) -> dict:
     }
 
 
-def _summarize(results: list[dict], names: list[str]) -> dict:
+def _summarize(results: list[dict], names: list[str], with_baseline: bool = True) -> dict:
     """The benchmark's JSON; without baseline runs (--policy-only) the policy's part only."""
     policy = _controller_metrics(results, "policy")
-    with_baseline = "nominal/baseline" in results[0]["conditions"] if results else False
     baseline = _controller_metrics(results, "baseline") if with_baseline else {}
-    baseline.pop("root_pos_rmse", None)
+    baseline.pop("root_pos_rmse", None)  # the benchmark has reported the policy's only
     fell_names = [names[r["index"]] for r in results if r["conditions"]["nominal/policy"]["fell"]]
     return {
         "clips": len(results),
