@@ -444,9 +444,15 @@ def test_bench_tracker_scores_a_users_clips_policy_only(tmp_path, monkeypatch, c
     fast = G1Motion(calm.fps * 5, calm.root_pos, calm.root_quat, calm.joint_pos).resample(calm.fps)
     fast.save(tmp_path / "fast.npz")
     monkeypatch.setattr(sys, "argv", ["g1talk", "bench", "tracker", "--motions", str(tmp_path),
-                                      "--policy-only", "--workers", "1", "--json"])  # fmt: skip
+                                      "--policy-only", "--workers", "1", "--json",
+                                      "--per-clip", str(tmp_path / "clips.json")])  # fmt: skip
     cli.main()
     m = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    rows = json.loads((tmp_path / "clips.json").read_text())
+    assert [r["name"] for r in rows] == ["user/calm"] and rows[0]["scored"]
+    assert set(rows[0]) == {"name", "scored", "self_contact", "nominal/policy",
+                            "randomized/policy", "push/policy"}  # fmt: skip
+    assert rows[0]["nominal/policy"]["rmse_mean"] == pytest.approx(m["rmse_mean"], abs=1e-5)
     assert m["clips"] == 1 and m["not_executable_clips"] == 1 and list(m["not_executable"]) == [
         "user/fast"]
     assert m["fall_rate"] == 0.0 and 0.0 < m["rmse_mean"] < 0.05

@@ -137,6 +137,8 @@ def bench_tracker(
                                      help="The policy on the executable clips only (for "
                                      "choosing snapshots: a third of the time or less; "
                                      "--all-clips adds the others)."),
+    per_clip: Path | None = typer.Option(None, "--per-clip",
+                                         help="Also write each clip's results (JSON) here."),
     seed: int = typer.Option(0),
 ) -> None:
     """Policy vs baseline on held-out clips: nominal, randomized physics, and a 40 N push.
@@ -198,6 +200,9 @@ def bench_tracker(
     metrics["not_executable"] = {c.name: {"torque": d.torque, "speed": d.speed}
                                  for c, d in rejected}  # fmt: skip
     metrics["wall_s"] = round(time.time() - t0, 1)
+    if per_clip is not None:
+        rows = [_clip_row(r, names[r["index"]], r["index"] in scored) for r in results]
+        per_clip.write_text(json.dumps(rows, indent=1) + "\n")
     if not json_out:
         where = "user" if motions else split
         table = Table(title=f"Tracking RMSE (rad), {where} clips, nominal physics")
@@ -265,6 +270,18 @@ def _evaluate_clip(job) -> dict:
     contact = self_contact(motion)
     return {"index": i, "conditions": {f"{c}/{k}": v for (c, k), v in out.items()},
             "policy_ms": policy_ms, "self_contact": contact and asdict(contact)}  # fmt: skip
+
+
+def _clip_row(result: dict, name: str, scored: bool) -> dict:
+    """One clip's line of --per-clip: per condition and controller, whether it fell, after how
+    many frames, and its joint RMSE (rad, per joint in G1_JOINTS order, and the mean)."""
+    row = {"name": name, "scored": scored, "self_contact": result["self_contact"]}
+    for key, c in result["conditions"].items():
+        rmse = np.sqrt(np.asarray(c["sq"]) / max(1, c["frames"]))
+        row[key] = {"fell": c["fell"], "frames": c["frames"],
+                    "rmse_mean": round(float(rmse.mean()), 5),
+                    "rmse": [round(float(v), 5) for v in rmse]}  # fmt: skip
+    return row
 
 
 def _nominal_model():
