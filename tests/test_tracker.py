@@ -329,7 +329,9 @@ def test_bench_summary_pools_rmse_and_offset_over_frames():
         "clips", "root_pos_rmse", "policy_ms", "policy_fell_on", "self_contact_clips",
         "self_contact", "both_upright_clips", "both_upright_rmse_mean",
         "baseline_both_upright_rmse_mean", "randomized_both_upright_clips",
-        "randomized_both_upright_rmse_mean", "baseline_randomized_both_upright_rmse_mean"}
+        "randomized_both_upright_rmse_mean", "baseline_randomized_both_upright_rmse_mean",
+        "rmse_mean_with_baseline_where_both_upright",
+        "randomized_rmse_mean_with_baseline_where_both_upright"}
     assert m["rmse_mean"] == pytest.approx(np.sqrt((100 * 0.03**2 + 300 * 0.01**2) / 400), abs=1e-5)
     assert m["offset_per_joint"]["left_knee"] == pytest.approx(0.015, abs=1e-6)
     assert m["baseline_offset_per_joint"]["right_elbow"] == pytest.approx(0.015, abs=1e-6)
@@ -340,6 +342,31 @@ def test_bench_summary_pools_rmse_and_offset_over_frames():
     assert m["both_upright_clips"] == 1 and m["randomized_both_upright_clips"] == 1
     assert m["both_upright_rmse_mean"] == pytest.approx(0.03, abs=1e-6)
     assert m["baseline_randomized_both_upright_rmse_mean"] == pytest.approx(0.03, abs=1e-6)
+    # Policy and baseline err alike here, so putting one's errors in for the other's changes
+    # nothing; see the next test for a case where it does.
+    assert m["rmse_mean_with_baseline_where_both_upright"] == pytest.approx(m["rmse_mean"])
+
+
+def test_the_bar_puts_the_baselines_errors_where_both_stay_up():
+    from agent.commands.tracker import _summarize
+
+    def cond(err: float, frames: int, fell: bool = False) -> dict:
+        e = np.full(29, err)
+        return {"fell": fell, "sq": (frames * e**2).tolist(), "err": (frames * e).tolist(),
+                "root_sq": [0.0, 0.0, 0.0], "frames": frames, "ms_per_step": 1.0}  # fmt: skip
+
+    def clip(i: int, policy: dict, baseline: dict) -> dict:
+        conds = {f"{c}/{k}": v for c in ("nominal", "randomized", "push")
+                 for k, v in (("policy", policy), ("baseline", baseline))}  # fmt: skip
+        return {"index": i, "policy_ms": 0.3, "self_contact": None, "conditions": conds}
+
+    # Easy clip: policy 0.03, baseline 0.01. Hard clip: the baseline falls after 10 frames.
+    results = [clip(0, cond(0.03, 100), cond(0.01, 100)),
+               clip(1, cond(0.05, 100), cond(0.02, 10, fell=True))]  # fmt: skip
+    m = _summarize(results, ["easy", "hard"])
+    bar = np.sqrt((100 * 0.01**2 + 100 * 0.05**2) / 200)
+    assert m["randomized_rmse_mean_with_baseline_where_both_upright"] == pytest.approx(bar, abs=1e-5)
+    assert m["randomized_rmse_mean"] == pytest.approx(np.sqrt((0.03**2 + 0.05**2) / 2), abs=1e-5)
 
 
 def test_a_symmetric_policy_mirrors_exactly(tmp_path):

@@ -377,6 +377,14 @@ def _both_upright(results: list[dict], cond: str, prefix: str) -> dict:
     for ctl, key in (("policy", f"{prefix}both_upright_rmse_mean"),
                      ("baseline", f"baseline_{prefix}both_upright_rmse_mean")):  # fmt: skip
         out[key] = round(float(_pool(both, f"{cond}/{ctl}").rmse.mean()), 5) if both else None
+    # What the policy would score if it tracked exactly like the baseline wherever the baseline
+    # stays up, and as it does on the rest: the bar that "0.8 x the baseline" sets for it.
+    upright = {id(r) for r in both}
+    mixed = [{"conditions": {"x": r["conditions"][f"{cond}/baseline" if id(r) in upright
+                                                  else f"{cond}/policy"]}}
+             for r in results]  # fmt: skip
+    out[f"{prefix}rmse_mean_with_baseline_where_both_upright"] = (
+        round(float(_pool(mixed, "x").rmse.mean()), 5) if results else None)
     return out
 
 
