@@ -490,3 +490,27 @@ def test_bench_tracker_scores_a_users_clips_policy_only(tmp_path, monkeypatch, c
         with pytest.raises(SystemExit) as exit_:
             cli.main()
         assert exit_.value.code == 2 and says in capsys.readouterr().err
+
+
+def test_policy_only_pushes_the_policy_as_the_full_benchmark_does(monkeypatch):
+    from types import SimpleNamespace
+
+    import control.rollout
+    from agent.commands.tracker import _evaluate_clip
+
+    pushes = []
+
+    def fake_rollout(motion, sim, ctl, push=None):
+        if push is not None:
+            pushes.append((ctl.name, push.start, tuple(push.force)))
+        q = np.zeros((5, 29))
+        return SimpleNamespace(fell=False, sim_joint_pos=q, ref_joint_pos=q, times=np.arange(5),
+                               ref_root_pos=np.zeros((5, 3)), sim_root_pos=np.zeros((5, 3)))
+
+    monkeypatch.setattr(control.rollout, "rollout", fake_rollout)
+    motion = random_gesture(5, seconds=2.0)
+    _evaluate_clip((0, motion, None, 11, ("policy", "baseline")))
+    both = list(pushes)
+    pushes.clear()
+    _evaluate_clip((0, motion, None, 11, ("policy",)))
+    assert [p[0] for p in both] == ["policy", "baseline"] and pushes == both[:1]
