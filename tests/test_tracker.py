@@ -365,7 +365,8 @@ def test_the_bar_puts_the_baselines_errors_where_both_stay_up():
                clip(1, cond(0.05, 100), cond(0.02, 10, fell=True))]  # fmt: skip
     m = _summarize(results, ["easy", "hard"])
     bar = np.sqrt((100 * 0.01**2 + 100 * 0.05**2) / 200)
-    assert m["randomized_rmse_mean_with_baseline_where_both_upright"] == pytest.approx(bar, abs=1e-5)
+    bar_key = "randomized_rmse_mean_with_baseline_where_both_upright"
+    assert m[bar_key] == pytest.approx(bar, abs=1e-5)
     assert m["randomized_rmse_mean"] == pytest.approx(np.sqrt((0.03**2 + 0.05**2) / 2), abs=1e-5)
 
 
