@@ -88,10 +88,8 @@ class TrainConfig:
         RewardSchedule("waist_sigma", ((3_000_000, 0.03), (12_000_000, 0.003),
                                        (27_000_000, 0.003), (36_000_000, 0.001))),  # fmt: skip
         RewardSchedule("leg_sigma", ((15_000_000, 0.05), (24_000_000, 0.01), (27_000_000, 0.01),
-                                     (36_000_000, 0.002), (56_300_000, 0.002),
-                                     (59_000_000, 0.0007))),  # fmt: skip
-        RewardSchedule("w_leg", ((36_000_000, 0.3), (38_000_000, 1.5), (56_300_000, 1.5),
-                                 (58_000_000, 2.5))),  # fmt: skip
+                                     (36_000_000, 0.002))),  # fmt: skip
+        RewardSchedule("w_leg", ((36_000_000, 0.3), (38_000_000, 1.5))),
         RewardSchedule("w_arm", ((36_000_000, 1.0), (38_000_000, 2.0))),
     )
     # A ceiling on the policy's exploration std (on tanh's input), lowered with the second
