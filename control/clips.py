@@ -241,13 +241,20 @@ HELD_OUT_SEED0 = 100_000
 VALIDATION_SEED0 = 300_000
 
 
+def _random_clips(first: int, n: int, end: int | None, slowest: float) -> list[Clip]:
+    """n random gestures from seed `first` on (staying below `end`), at tempi from `slowest`
+    to `slowest` + 0.6 by seed."""
+    if end is not None and first + n > end:
+        raise UserError(f"{n} random gestures from seed {first} would reach seed {end}, "
+                        "another split's")  # fmt: skip
+    return [Clip(f"random/{s}", random_gesture(s, tempo=slowest + 0.6 * (s % 5) / 4), "random")
+            for s in range(first, first + n)]  # fmt: skip
+
+
 def training_clips(n_random: int = 200, g1_moves: Path | None = None,
                    extra_dirs: tuple[Path, ...] = ()) -> list[Clip]:  # fmt: skip
     """Everything the tracker trains on: the executable clips of every source."""
-    if n_random > HELD_OUT_SEED0:
-        raise UserError(f"{n_random} random gestures would reach the held-out seeds")
-    clips = [Clip(f"random/{s}", random_gesture(s, tempo=0.7 + 0.6 * (s % 5) / 4), "random")
-             for s in range(n_random)]  # fmt: skip
+    clips = _random_clips(0, n_random, HELD_OUT_SEED0, slowest=0.7)
     clips += library_clips()
     root = g1_moves if g1_moves is not None else g1_moves_dir()
     if root is not None:
@@ -260,17 +267,13 @@ def training_clips(n_random: int = 200, g1_moves: Path | None = None,
 def held_out_clips(n_random: int = 30, g1_moves: Path | None = None,
                    extra_dirs: tuple[Path, ...] = ()) -> list[Clip]:  # fmt: skip
     """Clips the tracker never trains on, for the benchmark."""
-    if n_random > VALIDATION_SEED0 - HELD_OUT_SEED0:
-        raise UserError(f"{n_random} held-out random gestures would reach the validation seeds")
-    clips = [Clip(f"random/{s}", random_gesture(s, tempo=0.7 + 0.6 * (s % 5) / 4), "random")
-             for s in range(HELD_OUT_SEED0, HELD_OUT_SEED0 + n_random)]  # fmt: skip
+    clips = _random_clips(HELD_OUT_SEED0, n_random, VALIDATION_SEED0, slowest=0.7)
     root = g1_moves if g1_moves is not None else g1_moves_dir()
     if root is not None:
         clips += g1_moves_clips(root, held_out=True)
     for d in extra_dirs:
         clips += user_clips(d, held_out=True)
     return clips
-
 
 
 def validation_clips(n_random: int = 30, g1_moves: Path | None = None) -> list[Clip]:
@@ -282,10 +285,7 @@ def validation_clips(n_random: int = 30, g1_moves: Path | None = None) -> list[C
     the same motions, so this part measures the policy on new cuts of what it trained on, not
     on new motion. (Session 10 picked snapshots on this set; the pick did not carry over to
     the held-out falls, see the README.)"""
-    if n_random > VALIDATION_SEED0:
-        raise UserError(f"{n_random} validation random gestures are more than the seed range")
-    clips = [Clip(f"random/{s}", random_gesture(s, tempo=1.0 + 0.6 * (s % 5) / 4), "random")
-             for s in range(VALIDATION_SEED0, VALIDATION_SEED0 + n_random)]  # fmt: skip
+    clips = _random_clips(VALIDATION_SEED0, n_random, None, slowest=1.0)
     root = g1_moves if g1_moves is not None else g1_moves_dir()
     if root is not None:
         clips += g1_moves_clips(root, held_out=False, offset=5.0)

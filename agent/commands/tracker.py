@@ -189,10 +189,10 @@ def bench_tracker(
         for r in pool.map(_evaluate_clip, jobs):
             results.append(r)
             bar.advance(task)
-    with_baseline = not policy_only
-    metrics = _summarize([r for r in results if r["index"] in scored], names, with_baseline)
+    metrics = _summarize([r for r in results if r["index"] in scored], names,
+                         with_baseline=not policy_only)  # fmt: skip
     metrics["not_executable_clips"] = len(rejected)
-    if with_baseline:
+    if not policy_only:
         everything = _summarize(results, names)
         for key in ("clips", "fall_rate", "baseline_fall_rate", "rmse_mean", "baseline_rmse_mean",
                     "push_survival", "baseline_push_survival"):  # fmt: skip
@@ -277,7 +277,7 @@ def _clip_row(result: dict, name: str, scored: bool) -> dict:
     many frames, and its joint RMSE (rad, per joint in G1_JOINTS order, and the mean)."""
     row = {"name": name, "scored": scored, "self_contact": result["self_contact"]}
     for key, c in result["conditions"].items():
-        rmse = np.sqrt(np.asarray(c["sq"]) / max(1, c["frames"]))
+        rmse = _pool([result], key).rmse
         row[key] = {"fell": c["fell"], "frames": c["frames"],
                     "rmse_mean": round(float(rmse.mean()), 5),
                     "rmse": [round(float(v), 5) for v in rmse]}  # fmt: skip
@@ -359,8 +359,9 @@ def _summarize(results: list[dict], names: list[str], with_baseline: bool = True
         "self_contact_clips": sum(r["self_contact"] is not None for r in results),
         "self_contact": {names[r["index"]]: r["self_contact"] for r in results
                          if r["self_contact"] is not None},  # fmt: skip
-        **(_both_upright(results, "nominal", "") if with_baseline else {}),
-        **(_both_upright(results, "randomized", "randomized_") if with_baseline else {}),
+        **(_both_upright(results, "nominal", "") | _both_upright(results, "randomized",
+                                                                 "randomized_")
+           if with_baseline else {}),
     }
 
 
@@ -370,19 +371,17 @@ def _both_upright(results: list[dict], cond: str, prefix: str) -> dict:
     A controller's RMSE counts its frames until it falls, so a baseline that falls early on a
     hard clip is scored on the easy part only, and a policy that rides the clip out pays for
     all of it; on the same clips the two are compared like for like."""
-    both = [r for r in results
-            if not r["conditions"][f"{cond}/policy"]["fell"]
-            and not r["conditions"][f"{cond}/baseline"]["fell"]]  # fmt: skip
+    upright = [not r["conditions"][f"{cond}/policy"]["fell"]
+               and not r["conditions"][f"{cond}/baseline"]["fell"] for r in results]  # fmt: skip
+    both = [r for r, up in zip(results, upright) if up]
     out = {f"{prefix}both_upright_clips": len(both)}
     for ctl, key in (("policy", f"{prefix}both_upright_rmse_mean"),
                      ("baseline", f"baseline_{prefix}both_upright_rmse_mean")):  # fmt: skip
         out[key] = round(float(_pool(both, f"{cond}/{ctl}").rmse.mean()), 5) if both else None
     # What the policy would score if it tracked exactly like the baseline wherever the baseline
     # stays up, and as it does on the rest: the bar that "0.8 x the baseline" sets for it.
-    upright = {id(r) for r in both}
-    mixed = [{"conditions": {"x": r["conditions"][f"{cond}/baseline" if id(r) in upright
-                                                  else f"{cond}/policy"]}}
-             for r in results]  # fmt: skip
+    mixed = [{"conditions": {"x": r["conditions"][f"{cond}/{'baseline' if up else 'policy'}"]}}
+             for r, up in zip(results, upright)]  # fmt: skip
     out[f"{prefix}rmse_mean_with_baseline_where_both_upright"] = (
         round(float(_pool(mixed, "x").rmse.mean()), 5) if results else None)
     return out
