@@ -26,9 +26,7 @@ import numpy as np
 from control.joints import GainSet, gains
 from control.robot import RobotIndex
 from control.sim import G1Sim
-from gesture.motion import quat_conj, quat_mul, quat_to_rotvec
-
-
+from control.motion.rotations import quat_conj, quat_mul, quat_to_rotvec, rotvec_between
 @dataclass(frozen=True)
 class ReferenceFrame:
     """What the robot should do at one control step."""
@@ -142,7 +140,7 @@ class WholeBodyID:
             a_base[:, :2] = cfg.base_kp_pos * pos_err[:, :2] - cfg.base_kd_pos * qvel[:, :2]
         a_base[:, 2] = cfg.base_kp_height * pos_err[:, 2] - cfg.base_kd_height * qvel[:, 2]
         if n == 1:  # the controller's case: plain floats beat a dozen tiny numpy calls
-            rot_err = np.array([_rotvec_between(qpos[0, 3:7], ref_root_quat[0])])
+            rot_err = np.array([rotvec_between(qpos[0, 3:7], ref_root_quat[0])])
         else:
             rot_err = quat_to_rotvec(quat_mul(quat_conj(qpos[:, 3:7]), ref_root_quat))
         a_base[:, 3:] = cfg.base_kp_rot * rot_err - cfg.base_kd_rot * qvel[:, 3:6]
@@ -160,21 +158,6 @@ class WholeBodyID:
         f = inv_w * (np.transpose(a, (0, 2, 1)) @ lam)[:, :, 0]
         tau = tau_full - np.einsum("bkj,bk->bj", jac, f)
         return tau[:, idx.dof_adr]
-
-
-def _rotvec_between(q: np.ndarray, q_ref: np.ndarray) -> tuple[float, float, float]:
-    """Rotation vector of conj(q) * q_ref (wxyz), in q's frame, for one pair."""
-    aw, ax, ay, az = float(q[0]), -float(q[1]), -float(q[2]), -float(q[3])
-    bw, bx, by, bz = (float(v) for v in q_ref)
-    w = aw * bw - ax * bx - ay * by - az * bz
-    x = aw * bx + ax * bw + ay * bz - az * by
-    y = aw * by - ax * bz + ay * bw + az * bx
-    z = aw * bz + ax * by - ay * bx + az * bw
-    if w < 0:  # shortest rotation
-        w, x, y, z = -w, -x, -y, -z
-    s = math.sqrt(x * x + y * y + z * z)
-    k = 2.0 * math.atan2(s, w) / s if s > 1e-9 else 2.0
-    return (k * x, k * y, k * z)
 
 
 def feet_loaded(model: mujoco.MjModel, data: mujoco.MjData, feet: tuple[int, int]

@@ -17,8 +17,7 @@ from control.sim import G1Sim
 
 # Reference frames ahead that the MotionTracker observes (kept here so rollouts need no torch).
 FUTURE_OFFSETS = (3, 8)
-from gesture.motion import G1Motion
-
+from control.motion import G1Motion
 CONTROLLERS = ("baseline", "pd", "policy")
 
 
@@ -34,7 +33,7 @@ def make_controller(name: str, sim: G1Sim, **kwargs):
         return PDController(sim)
     if name == "policy":
         try:
-            from control.tracker import TrackerController
+            from control.tracker.policy import TrackerController
         except ImportError as exc:
             raise ControllerError(f"the MotionTracker policy is not available ({exc})") from None
         return TrackerController(sim, **kwargs)

@@ -1,7 +1,7 @@
 """Headless G1 simulation: 50 Hz control steps of 4 physics substeps, falls and instability.
 
 `G1Sim.step(ctrl)` takes the 29 actuator targets (rad, G1_JOINTS order) that the position
-servos of control.robot track; controllers (control.baseline, control.tracker) compute them.
+servos of control.robot track; controllers (control.baseline, control.tracker.policy) compute them.
 """
 
 from __future__ import annotations
@@ -13,11 +13,12 @@ import numpy as np
 
 from control.joints import NUM_JOINTS, home_pose
 from control.robot import CONTROL_DECIMATION, RobotConfig, RobotIndex, load_model, robot_contacts
-from gesture.motion import quat_rotate
-
-FALL_HEIGHT = 0.55  # m, pelvis below this is a fall
+from control.motion import pelvis below this is a fall
 FALL_TILT_DEG = 45.0  # torso tilt from vertical beyond this is a fall
 _SOLE_RADIUS = 0.005  # the menagerie's foot spheres
+from control.motion.rotations import quat_rotate
+
+FALL_HEIGHT = 0.55  # m
 _BAD_STATE_WARNINGS = np.array([
     mujoco.mjtWarning.mjWARN_BADQPOS,
     mujoco.mjtWarning.mjWARN_BADQVEL,

@@ -25,13 +25,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from control.joints import ARM_JOINTS, WAIST_JOINTS
-from gesture.library import GestureEntry
-from gesture.motion import REFERENCE_FPS
-from gesture.rvq import DOWNSAMPLE, MotionTokenizer
+from gesture.library.model import GestureEntry
+from control.motion import REFERENCE_FPS
+from gesture.models.rvq import DOWNSAMPLE, MotionTokenizer
 
 FPS = REFERENCE_FPS
-
-
 @dataclass(frozen=True)
 class FusionConfig:
     floor: float = 0.0  # semantic weight at the start of the preparation / end of the retraction

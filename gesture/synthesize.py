@@ -5,7 +5,7 @@
 before, so the robot can move to phrase 1 while phrase 2 is being synthesized. Per piece:
 
 1. audio features of the piece (computed with 1 s of the preceding audio as context);
-2. Motion-GPT continues the turn's beat tokens over the new frames (`gesture.motion_gpt`);
+2. Motion-GPT continues the turn's beat tokens over the new frames (`gesture.models.motion_gpt`);
 3. the retriever picks gestures for the piece's clauses and their anchor words; each stroke is
    planned on the anchor's prominent syllable (`gesture.fusion.place`), no gesture label twice
    in a turn and none closer than `min_gap_s` to the previous one;
@@ -30,13 +30,11 @@ from control.errors import UserError
 from control.joints import ARM_JOINTS, HOME_PELVIS_HEIGHT, WAIST_JOINTS, home_pose
 from gesture.audio_features import extract, word_prominence
 from gesture.fusion import FusionConfig, LatentFuser, Placement, place
-from gesture.library import GestureLibrary, load_library
-from gesture.motion import REFERENCE_FPS, G1Motion
-from gesture.rvq import DOWNSAMPLE, MotionTokenizer
+from gesture.library.model import GestureLibrary, load_library
+from control.motion import REFERENCE_FPS, G1Motion, minimum_jerk
+from gesture.models.rvq import DOWNSAMPLE, MotionTokenizer
 
 FPS = REFERENCE_FPS
-
-
 class SynthesisError(UserError):
     """Gesture synthesis cannot run (a model is missing or the input is unusable)."""
 
@@ -108,11 +106,6 @@ def _limits() -> np.ndarray:
     return joint_limits()
 
 
-def _min_jerk(s: np.ndarray) -> np.ndarray:
-    s = np.clip(s, 0.0, 1.0)
-    return s**3 * (10 - 15 * s + 6 * s**2)
-
-
 class GestureSynthesizer:
     """Loads the gesture models once; `turn()` starts a new spoken turn."""
 
@@ -120,14 +113,14 @@ class GestureSynthesizer:
                  beats: bool = True, config: SynthesisConfig = SynthesisConfig(),
                  tokenizer: MotionTokenizer | None = None, retriever=None,
                  beat_generator=None):  # fmt: skip
-        from gesture.retrieval import GestureRetriever
+        from gesture.retrieval.retriever import GestureRetriever
 
         self.library = library if library is not None else load_library()
         self.config = config
         self.seed = seed
         self.beat_generator = beat_generator
         if beats and beat_generator is None:
-            from gesture.motion_gpt import BeatGenerator
+            from gesture.models.motion_gpt import BeatGenerator
 
             self.beat_generator = BeatGenerator.load(tokenizer=tokenizer)
         if tokenizer is None:
@@ -265,7 +258,7 @@ class TurnSynthesizer:
 
     # -- pieces
     def add(self, chunk) -> Synthesis:
-        """The motion of one spoken piece (agent.tts.SpeechChunk or anything with its fields)."""
+        """The motion of one spoken piece (agent.speech.tts.SpeechChunk or anything with its fields)."""
         return self.add_audio(chunk.text, chunk.audio, chunk.sample_rate, chunk.words,
                               chunk.offset)  # fmt: skip
 
@@ -337,7 +330,7 @@ class TurnSynthesizer:
         n = hi - lo
         if not self._sent:
             k = np.arange(n) / max(cfg.start_s * FPS, 1)
-            fade = 1.0 - _min_jerk(k)
+            fade = 1.0 - minimum_jerk(k)
             rows = rows + fade[:, None] * (self._last[None] - rows[:1])
         else:
             # The decoder's view of frame lo-1 now, against what was actually sent.
@@ -381,7 +374,7 @@ class TurnSynthesizer:
                     self._codes[part] = np.concatenate([self._codes[part], rest], axis=1)
             pieces.append(self._decode(lo, hi))
         n = max(1, int(round(self.cfg.finish_s * FPS)))
-        s = _min_jerk(np.arange(1, n + 1) / n)[:, None]
+        s = minimum_jerk(np.arange(1, n + 1) / n)[:, None]
         back = self._last[None] + s * (home_pose() - self._last)[None]
         if self.synth.clearance is not None:  # the way back may pass a hand by the hip
             lim = self.synth.limits

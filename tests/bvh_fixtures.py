@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gesture.bvh import Skeleton, axis_rotation, pose_to_values, write_bvh
+from control.motion.rotations import axis_rotation
+from gesture.mocap.bvh import Skeleton, pose_to_values, write_bvh
 
 # ----------------------------------------------------------------------------- rotations
 

@@ -42,7 +42,7 @@ def test_layout_is_documented_and_contiguous() -> None:
 
 @pytest.mark.parametrize("frames", [1, 2, 51, 137, 500])
 def test_frame_count_matches_motion_frames(frames: int) -> None:
-    from gesture.motion import REFERENCE_FPS
+    from control.motion import REFERENCE_FPS
 
     assert A.FPS == REFERENCE_FPS
     duration = (frames - 1) / REFERENCE_FPS  # G1Motion.duration of a T-frame motion

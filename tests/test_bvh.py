@@ -8,15 +8,12 @@ import numpy as np
 import pytest
 from bvh_fixtures import arm_rotations, build, lafan_spec, seg_spec, standing_root, write_motion
 
-from gesture.bvh import (
+from control.motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quat, quat_to_matrix
+from gesture.mocap.bvh import (
     BVHError,
-    euler_to_matrix,
     format_bvh,
     load_bvh,
-    matrix_to_euler,
-    matrix_to_quat,
     parse_bvh,
-    quat_to_matrix,
 )
 
 ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")

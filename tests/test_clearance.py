@@ -4,11 +4,9 @@ import numpy as np
 import pytest
 
 from control.clearance import ClearanceConfig, HandClearance, self_contact
-from control.clips import random_gesture
+from control.tracker.clips import random_gesture
 from control.joints import JOINT_INDEX, home_pose
-from gesture.motion import G1Motion
-
-
+from control.motion import G1Motion
 @pytest.fixture(scope="module")
 def hand_in_hip():
     """Held-out random gesture 100039 (4 s of it): the left wrist 33 mm into the hip at 3.2 s."""

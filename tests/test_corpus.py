@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 from bvh_fixtures import gesture_clip, lafan_spec, seg_spec, write_motion
 
-from agent.tts import write_wav
+from agent.speech.tts import write_wav
 from control.joints import ARM_JOINTS
 from gesture.audio_features import FEATURE_DIM
-from gesture.bootstrap import (
+from gesture.corpus.bootstrap import (
     MIN_SENTENCES,
     BootstrapConfig,
     Composer,
@@ -28,7 +28,7 @@ from gesture.bootstrap import (
     match_cues,
     plan_takes,
 )
-from gesture.corpus import (
+from gesture.corpus.dataset import (
     SPLITS,
     Corpus,
     CorpusError,
@@ -38,7 +38,7 @@ from gesture.corpus import (
     start_corpus,
     stroke_peaks,
 )
-from gesture.prepare import find_pairs, prepare, read_textgrid
+from gesture.corpus.from_mocap import find_pairs, prepare, read_textgrid
 
 TINY_SENTENCES = (
     "Hello there, thank you so much for coming.",
@@ -291,7 +291,7 @@ def test_bootstrap_resumes_and_is_deterministic(tiny, resources, tmp_path):
 def test_stats_and_plot_command(tiny, tmp_path):
     from typer.testing import CliRunner
 
-    from agent.cli import app
+    from agent.cli.main import app
 
     out, _, _ = tiny
     stats = corpus_stats(Corpus(out))["all"]
@@ -440,7 +440,7 @@ def test_windows_and_corpus_errors(tmp_path):
 
 
 def test_recompose_gives_the_take_back_for_draw_0_and_another_motion_otherwise(tiny, resources):
-    from gesture.bootstrap import recompose_take
+    from gesture.corpus.bootstrap import recompose_take
 
     out, _, _ = tiny
     corpus = Corpus(out)
@@ -457,8 +457,8 @@ def test_recompose_gives_the_take_back_for_draw_0_and_another_motion_otherwise(t
 def test_fgd_floor_of_a_bootstrap_split_is_finite_and_positive(tiny):
     import torch
 
-    from gesture.gesture_metrics import fgd_resampled_ground_truth
-    from gesture.rvq import MotionTokenizer, RVQConfig
+    from gesture.models.metrics import fgd_resampled_ground_truth
+    from gesture.models.rvq import MotionTokenizer, RVQConfig
 
     torch.manual_seed(0)
     tok = MotionTokenizer(RVQConfig(width=16, code_dim=8, levels=2, codes=16, res_blocks=1))

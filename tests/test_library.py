@@ -13,8 +13,8 @@ import pytest
 
 from control.joints import JOINT_INDEX, home_pose
 from gesture import builtin_gestures as bg
-from gesture.keyframes import Keyframe, animate
-from gesture.library import (
+from control.motion.keyframes import Keyframe, animate
+from gesture.library.model import (
     METADATA_FILE,
     GestureEntry,
     GestureLibrary,
@@ -364,7 +364,7 @@ def test_cli_reports_a_bad_row_in_one_line(tmp_path):
 
 
 def test_rows_differing_only_in_source_mark_share_their_clips(tmp_path):
-    from gesture.library import plan_seg_import
+    from gesture.library.model import plan_seg_import
 
     rows = [["SA-010", "MOCCA", "HAND WAVE [1]", "wave", "greeting", "Hi."],
             ["SA-011", "Other", "hand wave [2]", "", "farewell", "Bye."]]  # fmt: skip

@@ -1,6 +1,6 @@
 import pytest
 
-from agent.llm import FALLBACK_REPLY, LLMConfig, LLMError, LocalLLM, clean_reply
+from agent.app.llm import FALLBACK_REPLY, LLMConfig, LLMError, LocalLLM, clean_reply
 
 
 @pytest.mark.parametrize(
@@ -45,7 +45,7 @@ def test_clean_reply_drops_repeated_clauses_and_role_letters():
 
 
 def test_reply_ok_is_the_benchmark_rule():
-    from agent.llm import reply_ok
+    from agent.app.llm import reply_ok
 
     assert reply_ok("Hello! I am G1. Nice to meet you.")
     for bad in ("One. Two. Three. Four.", "**Hi** there", "Dear Sam, I am fine.",
@@ -82,7 +82,7 @@ def test_transcript_style_prompt_keeps_a_fixed_prefix(monkeypatch):
 
 
 def test_memory_window_is_cut_in_blocks_so_prompts_extend_each_other():
-    from agent.llm import Conversation
+    from agent.app.llm import Conversation
 
     c = Conversation()
     kept = []

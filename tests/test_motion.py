@@ -2,10 +2,8 @@ import numpy as np
 import pytest
 
 from control.joints import G1_JOINTS
-from gesture.keyframes import Keyframe, animate, demo_wave
-from gesture.motion import G1Motion, MotionError
-
-
+from control.motion.keyframes import Keyframe, animate, demo_wave
+from control.motion import G1Motion, MotionError
 def test_save_load_roundtrip_keeps_everything(tmp_path):
     m = demo_wave()
     path = m.save(tmp_path / "m.npz")
@@ -80,7 +78,7 @@ def test_not_an_npz(tmp_path):
 
 
 def test_mirror_swaps_sides_and_reflects_the_root():
-    from control.clips import random_gesture
+    from control.tracker.clips import random_gesture
     from control.joints import JOINT_INDEX as J
 
     m = random_gesture(3, seconds=2.0)

@@ -9,17 +9,17 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from control.clips import random_gesture
+from control.tracker.clips import random_gesture
 from gesture.audio_features import FEATURE_DIM, FEATURE_SLICES, FeatureNormalizer
-from gesture.corpus import Corpus, TakeRecord, WindowSpec, finish_corpus, start_corpus, write_take
-from gesture.gesture_metrics import (
+from gesture.corpus.dataset import Corpus, TakeRecord, WindowSpec, finish_corpus, start_corpus, write_take
+from gesture.models.metrics import (
     audio_onsets,
     beat_consistency,
     diversity,
     frechet_distance,
     motion_beats,
 )
-from gesture.motion_gpt import (
+from gesture.models.motion_gpt import (
     AUDIO_TOKEN_DIM,
     BeatGenerator,
     FastRunner,
@@ -30,9 +30,9 @@ from gesture.motion_gpt import (
     save_gpt,
     tokenizer_hash,
 )
-from gesture.rvq import MotionTokenizer, RVQConfig
-from gesture.train_gpt import GPTTrainConfig, TokenData, TokenSplit, tokenize_corpus, train_gpt
-from gesture.train_rvq import fit_normalizer
+from gesture.models.rvq import MotionTokenizer, RVQConfig
+from gesture.models.gpt_training import GPTTrainConfig, TokenData, TokenSplit, tokenize_corpus, train_gpt
+from gesture.models.rvq_training import fit_normalizer
 
 CODES = 16
 TINY = GPTConfig(layers=2, width=32, heads=2, window=8, keep=4, mlp_ratio=2, head_rank=8,
@@ -326,7 +326,7 @@ def test_metric_building_blocks():
 
 
 def test_cli_gesture_from_audio_and_bench(tmp_path, generator, tok):
-    from agent.cli import app
+    from agent.cli.main import app
 
     rvq = tok.save(tmp_path / "rvq.safetensors")
     gpt = save_gpt(generator.model, generator.audio_norm, tmp_path / "gpt.safetensors",
@@ -344,8 +344,7 @@ def test_cli_gesture_from_audio_and_bench(tmp_path, generator, tok):
     res = runner.invoke(app, ["gesture-from-audio", str(tmp_path / "a.wav"), "-o", str(out),
                               "--gpt", str(gpt), "--rvq", str(rvq)])  # fmt: skip
     assert res.exit_code == 0, res.output
-    from gesture.motion import G1Motion
-
+    from control.motion import G1Motion
     assert G1Motion.load(out).num_frames == 76  # 1.5 s at 50 fps, one row per frame
     _tiny_corpus(tmp_path / "c")
     res = runner.invoke(app, ["bench", "gpt", "--data", str(tmp_path / "c"), "--gpt", str(gpt),

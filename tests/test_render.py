@@ -11,8 +11,8 @@ import pytest
 from PIL import Image
 
 from agent import video
-from agent.recorder import Recorder
-from agent.render import (
+from agent.media.rrd_writer import Recorder
+from agent.media.render import (
     DialogueUnavailable,
     RenderError,
     RenderOptions,
@@ -26,14 +26,12 @@ from agent.render import (
 from control.joints import JOINT_INDEX
 from control.rollout import make_controller, rollout
 from control.sim import G1Sim
-from gesture.keyframes import BUNDLED_MOTION
-from gesture.motion import G1Motion
+from control.motion.keyframes import BUNDLED_MOTION
+from control.motion import G1Motion
 
 RATE = 22050
 SPEECH_START = 0.2  # s: the audio starts after the motion does, as in a turn
 SPEECH_S = 0.9
-
-
 def short_motion(seconds: float = 1.0) -> G1Motion:
     m = G1Motion.load(BUNDLED_MOTION)
     return m.slice(int(1.0 * m.fps), int((1.0 + seconds) * m.fps) + 1)
@@ -106,7 +104,7 @@ def test_contact_sheet_has_the_grid_size(say_recording, tmp_path):
 
 
 def test_replay_recording_renders(tmp_path):
-    from agent.replay import replay_to_recording
+    from agent.media.motion_replay import replay_to_recording
 
     rrd = tmp_path / "replay.rrd"
     replay_to_recording(short_motion(0.5), rrd)
@@ -196,7 +194,7 @@ def test_unreadable_inputs_and_bad_outputs_exit_2(monkeypatch, capsys, tmp_path)
 def test_dialogue_needs_the_agent_runner(monkeypatch, tmp_path):
     dialogue = tmp_path / "show.yaml"
     dialogue.write_text("- robot: Hello there.\n")
-    monkeypatch.setitem(sys.modules, "agent.session", None)  # as if the agent were not installed
+    monkeypatch.setitem(sys.modules, "agent.app.session", None)  # as if the agent were not installed
     with pytest.raises(DialogueUnavailable, match="g1talk run"):
         render_dialogue(dialogue, tmp_path / "show.mp4")
     with pytest.raises(RenderError, match="not found"):

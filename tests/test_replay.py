@@ -4,10 +4,10 @@ import sys
 import numpy as np
 import pytest
 
-from agent.recording import read_recording
-from agent.replay import replay_to_recording
+from agent.media.rrd_reader import read_recording
+from agent.media.motion_replay import replay_to_recording
 from control.joints import G1_JOINTS
-from gesture.keyframes import demo_wave
+from control.motion.keyframes import demo_wave
 
 
 @pytest.fixture(scope="module")

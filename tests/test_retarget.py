@@ -21,9 +21,9 @@ from bvh_fixtures import (
 )
 
 from control.joints import G1_JOINTS, HOME_PELVIS_HEIGHT, JOINT_INDEX, home_pose
-from gesture.motion import G1Motion
-from gesture.motion_csv import save_csv
-from gesture.retarget import (
+from control.motion import G1Motion
+from control.motion.csv_io import save_csv
+from gesture.mocap.retarget import (
     RetargetConfig,
     RetargetError,
     detect_preset,
@@ -217,7 +217,7 @@ def test_ground_correction_from_the_feet(tmp_path):
 def test_gesture_clip_quality(tmp_path):
     spec = seg_spec()
     root, rot = gesture_clip(spec, seconds=2.0, fps=60.0, seed=3)
-    path = write_motion(tmp_path / "gesture.bvh", spec, root, rot)
+    path = write_motion(tmp_path / "gesture.mocap.bvh", spec, root, rot)
     result = retarget_bvh(path, RetargetConfig())
     m = result.metrics
     assert result.motion.fps == 50.0 and result.source_fps == pytest.approx(60.0)

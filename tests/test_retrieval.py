@@ -13,12 +13,12 @@ import pytest
 
 from control.errors import UserError
 from gesture import retrieval as R
-from gesture.library import GestureLibrary, load_library
+from gesture.library.model import GestureLibrary, load_library
 
 
 @dataclass
 class W:
-    """A spoken word with times (the fields of agent.tts.Word that retrieval reads)."""
+    """A spoken word with times (the fields of agent.speech.tts.Word that retrieval reads)."""
 
     text: str
     start: float
@@ -27,7 +27,7 @@ class W:
 
 
 def spoken(text: str, seconds_per_word: float) -> list[W]:
-    """Word timings at an even pace, the way agent.tts.Word gives them (punctuation stripped)."""
+    """Word timings at an even pace, the way agent.speech.tts.Word gives them (punctuation stripped)."""
     out = []
     for k, word in enumerate(re.findall(r"[\w']+", text)):
         t = k * seconds_per_word
@@ -306,7 +306,7 @@ def test_retrieve_command_prints_the_shortlist_and_choice(retriever):
     import typer
     from typer.testing import CliRunner
 
-    from agent.commands import retrieval as cmd
+    from agent.cli.output import retrieval as cmd
 
     app, bench, train = typer.Typer(), typer.Typer(), typer.Typer()
     cmd.register(app, bench, train)

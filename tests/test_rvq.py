@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from control.clips import random_gesture
-from gesture.rvq import (
+from control.tracker.clips import random_gesture
+from gesture.models.rvq import (
     CHECKPOINT,
     MotionTokenizer,
     RVQConfig,
@@ -11,7 +11,7 @@ from gesture.rvq import (
     features_to_motion,
     motion_features,
 )
-from gesture.train_rvq import (
+from gesture.models.rvq_training import (
     RVQTrainConfig,
     WindowSampler,
     evaluate,

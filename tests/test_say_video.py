@@ -5,12 +5,12 @@ import sys
 
 from typer.testing import CliRunner
 
-from agent.cli import app
-from agent.recording import read_recording
+from agent.cli.main import app
+from agent.media.rrd_reader import read_recording
 
 
 def test_say_writes_a_recording_and_a_video_with_sound(tmp_path):
-    from agent.video import probe_mp4
+    from agent.media.video import probe_mp4
 
     out, video = tmp_path / "hi.rrd", tmp_path / "hi.mp4"
     result = CliRunner().invoke(app, ["say", "Hi, I am G1.", "-o", str(out), "--video",
@@ -35,7 +35,7 @@ def test_say_with_a_bad_out_is_one_line_exit_2(tmp_path):
 def test_render_runs_a_dialogue_file_through_the_agent(tmp_path):
     from PIL import Image
 
-    from agent.render import RenderOptions, render_file
+    from agent.media.render import RenderOptions, render_file
 
     show = tmp_path / "show.yaml"
     show.write_text("- robot: Hello there.\n")

@@ -6,10 +6,10 @@ import signal
 import numpy as np
 import pytest
 
-from agent.dialogue import DialogueError, load_dialogue, parse_dialogue
-from agent.llm import FALLBACK_REPLY
-from agent.recording import read_recording
-from agent.session import ReplyStreamer, Session, SessionConfig, TurnCallbacks
+from agent.app.dialogue import DialogueError, load_dialogue, parse_dialogue
+from agent.app.llm import FALLBACK_REPLY
+from agent.media.rrd_reader import read_recording
+from agent.app.session import ReplyStreamer, Session, SessionConfig, TurnCallbacks
 
 BASELINE = SessionConfig(controller="baseline", beats=False)
 
@@ -53,7 +53,7 @@ def test_dialogue_errors_name_the_line(text, line, what):
 
 
 def test_bundled_demo_mixes_user_and_robot_turns():
-    from agent.commands.agent import DEMO_DIALOGUE, data_file
+    from agent.cli.talk import DEMO_DIALOGUE, data_file
 
     d = load_dialogue(data_file(DEMO_DIALOGUE))
     assert 3 <= len(d.turns) <= 4 and {t.role for t in d.turns} == {"user", "robot"}
@@ -181,7 +181,7 @@ def test_ctrl_c_during_a_turn_leaves_a_finalized_recording(tmp_path, synthesizer
 
 
 def test_no_audio_device_does_not_crash_real_time_mode(tmp_path, synthesizer, monkeypatch):
-    import agent.playback as playback
+    import agent.speech.audio_out as playback
 
     monkeypatch.setattr(playback, "output_device",
                         lambda: playback.OutputDevice(False, "no audio output device"))

@@ -4,10 +4,8 @@ import pytest
 from control.baseline import BaselineController, PDController
 from control.rollout import rollout
 from control.sim import G1Sim, SimulationUnstable
-from gesture.keyframes import demo_wave
-from gesture.motion import G1Motion
-
-
+from control.motion.keyframes import demo_wave
+from control.motion import G1Motion
 @pytest.fixture(scope="module")
 def sim():
     return G1Sim()

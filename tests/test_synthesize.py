@@ -7,8 +7,8 @@ from control.clearance import self_contact
 from control.joints import home_pose
 from gesture import retrieval as R
 from gesture.fusion import FusionConfig, LatentFuser, place, plan_stroke, stroke_lag
-from gesture.library import load_library
-from gesture.rvq import MotionTokenizer
+from gesture.library.model import load_library
+from gesture.models.rvq import MotionTokenizer
 from gesture.synthesize import (
     GestureSynthesizer,
     SynthesisConfig,
@@ -39,7 +39,7 @@ def synth(library, tokenizer, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def speech():
-    from agent.tts import get_tts
+    from agent.speech.tts import get_tts
 
     text = "Hello there, I am glad you came. This idea is really big. Stop right there!"
     return list(get_tts().stream(text))
@@ -133,7 +133,7 @@ def test_streamed_turn_is_continuous_within_limits_and_speed(synth, speech):
 
 
 def test_synthesize_one_shot_matches_audio_length(synth, speech):
-    from agent.tts import assemble
+    from agent.speech.tts import assemble
 
     utt = assemble(speech, speech[0].sample_rate)
     motion, events = synthesize(utt.text, utt.audio, utt.words, utt.sample_rate, synthesizer=synth)
@@ -156,7 +156,7 @@ def test_beats_of_a_gpt_speaking_fewer_levels_join_the_rest_codes(library, token
     import torch
 
     from gesture.audio_features import FEATURE_DIM, FeatureNormalizer
-    from gesture.motion_gpt import BeatGenerator, GPTConfig, MotionGPT
+    from gesture.models.motion_gpt import BeatGenerator, GPTConfig, MotionGPT
 
     monkeypatch.setenv(R.CACHE_ENV, str(tmp_path))
     torch.manual_seed(0)
@@ -182,7 +182,7 @@ def _standing_at(q: np.ndarray):
 
 
 def test_the_way_back_to_rest_keeps_the_hands_out_of_the_body(synth, monkeypatch):
-    from control.clips import random_gesture
+    from control.tracker.clips import random_gesture
 
     # Held-out random gesture 100039 puts the left wrist into the hip at frame 160.
     inside = random_gesture(100039, seconds=4.0, tempo=1.3).joint_pos[160]

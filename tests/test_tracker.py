@@ -6,12 +6,12 @@ import pytest
 import torch
 
 from control.baseline import BaselineController
-from control.clips import Clip, random_gesture
-from control.envs import Randomization, RewardConfig, TrackingEnvs
+from control.tracker.clips import Clip, random_gesture
+from control.tracker.envs import Randomization, RewardConfig, TrackingEnvs
 from control.joints import G1_JOINTS, JOINT_INDEX
 from control.rollout import MotionReference
 from control.sim import G1Sim
-from control.tracker import (
+from control.tracker.policy import (
     OBS_DIM,
     ActorCritic,
     PolicyConfig,
@@ -21,7 +21,7 @@ from control.tracker import (
     load_checkpoint,
     save_checkpoint,
 )
-from control.train import TrainConfig, Trainer
+from control.tracker.trainer import TrainConfig, Trainer
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def test_observation_and_action_follow_joint_order():
     ref = MotionReference.of(random_gesture(3, seconds=2.0), sim.control_dt)
     frame = ref.frame(10)
     obs = ctl._inputs(frame)
-    from control.tracker import observe
+    from control.tracker.policy import observe
 
     o = observe(obs)
     assert o.shape == (1, OBS_DIM)
@@ -54,7 +54,7 @@ def test_observation_and_action_follow_joint_order():
 def _mirrored_inputs(x):
     """The same robot and reference reflected in the x-z plane (what G1Motion.mirrored does)."""
     from control.joints import mirror_joints as joints
-    from control.tracker import ObsInputs
+    from control.tracker.policy import ObsInputs
 
     vec, quat, pseudo = np.array([1, -1, 1.0]), np.array([1, -1, 1, -1.0]), np.array([-1, 1, -1.0])
     qpos = np.concatenate([x.qpos[:, :3] * vec, x.qpos[:, 3:7] * quat, joints(x.qpos[:, 7:])], 1)
@@ -66,7 +66,7 @@ def _mirrored_inputs(x):
 
 
 def test_mirror_observation_is_the_observation_of_the_mirrored_robot():
-    from control.tracker import ObsInputs, mirror_action, mirror_observation, observe
+    from control.tracker.policy import ObsInputs, mirror_action, mirror_observation, observe
 
     rng = np.random.default_rng(0)
     b = 5
@@ -93,7 +93,7 @@ def test_checkpoints_without_an_arm_cap_load_with_the_legacy_one(tmp_path):
     from dataclasses import asdict
 
     from control.checkpoint_io import save_tensors
-    from control.tracker import LEGACY_ARM_ALPHA_MAX, PolicyConfig, load_checkpoint, save_checkpoint
+    from control.tracker.policy import LEGACY_ARM_ALPHA_MAX, PolicyConfig, load_checkpoint, save_checkpoint
 
     path = save_checkpoint(ActorCritic(), tmp_path / "p.safetensors")
     assert load_checkpoint(path)[0].config.arm_alpha_max == pytest.approx(0.1)
@@ -223,9 +223,8 @@ def test_ppo_improves_return_on_a_toy_tracking_task(tmp_path):
 
 
 def test_motor_demand_tells_executable_from_too_fast():
-    from control.clips import motor_demand, split_executable
-    from gesture.motion import G1Motion
-
+    from control.tracker.clips import motor_demand, split_executable
+    from control.motion import G1Motion
     calm = random_gesture(3, seconds=4.0)
     demand = motor_demand(calm)
     assert demand.executable and 0.0 < demand.torque < 1.0 and 0.0 < demand.speed < 1.0
@@ -264,7 +263,7 @@ def test_training_resumes_from_its_checkpoint_and_log(tmp_path):
 
 
 def test_kernel_schedule_narrows_geometrically_between_its_knots():
-    from control.train import RewardSchedule
+    from control.tracker.trainer import RewardSchedule
 
     k = RewardSchedule("leg_sigma", ((1_000, 0.04), (3_000, 0.01), (5_000, 0.01), (6_000, 0.0025)))
     assert k.value(0) == pytest.approx(0.04)
@@ -288,7 +287,7 @@ def test_ctrl_c_finishes_the_iteration_saves_and_resumes_there(tmp_path):
     import os
     import signal
 
-    from control.tracker import load_checkpoint
+    from control.tracker.policy import load_checkpoint
 
     cfg = _tiny_toy_config(iterations=6)
     out = tmp_path / "toy.safetensors"
@@ -306,7 +305,7 @@ def test_ctrl_c_finishes_the_iteration_saves_and_resumes_there(tmp_path):
 
 
 def test_bench_summary_pools_rmse_and_offset_over_frames():
-    from agent.commands.tracker import _summarize
+    from agent.cli.tracker import _summarize
 
     def cond(err: float, frames: int, fell: bool = False) -> dict:
         e = np.full(29, err)
@@ -348,7 +347,7 @@ def test_bench_summary_pools_rmse_and_offset_over_frames():
 
 
 def test_the_bar_puts_the_baselines_errors_where_both_stay_up():
-    from agent.commands.tracker import _summarize
+    from agent.cli.tracker import _summarize
 
     def cond(err: float, frames: int, fell: bool = False) -> dict:
         e = np.full(29, err)
@@ -371,7 +370,7 @@ def test_the_bar_puts_the_baselines_errors_where_both_stay_up():
 
 
 def test_a_symmetric_policy_mirrors_exactly(tmp_path):
-    from control.tracker import NumpyActor, mirror_action, mirror_observation
+    from control.tracker.policy import NumpyActor, mirror_action, mirror_observation
 
     torch.manual_seed(0)
     model = ActorCritic(PolicyConfig(symmetric=True))
@@ -389,7 +388,7 @@ def test_a_symmetric_policy_mirrors_exactly(tmp_path):
 
 def test_training_keeps_the_resumed_networks_settings_unless_told(tmp_path):
     from control.joints import ARM_JOINTS
-    from control.train import policy_to_train
+    from control.tracker.trainer import policy_to_train
 
     path = save_checkpoint(ActorCritic(PolicyConfig(symmetric=True, arm_alpha_max=0.3)),
                            tmp_path / "p.safetensors")  # fmt: skip
@@ -419,8 +418,8 @@ def test_track_records_the_clip_and_names_a_self_contact(tmp_path, monkeypatch, 
 
 
 def test_validation_clips_are_new_cuts_and_new_seeds_never_the_held_out_ones(tmp_path):
-    from control.clips import VALIDATION_SEED0, g1_moves_clips, held_out_clips, validation_clips
-    from gesture.motion_csv import save_csv
+    from control.tracker.clips import VALIDATION_SEED0, g1_moves_clips, held_out_clips, validation_clips
+    from control.motion.csv_io import save_csv
 
     # A G1 Moves-like tree: five 16 s files, of which the third (sorted) is held out.
     (tmp_path / "moves").mkdir()
@@ -444,7 +443,7 @@ def test_validation_clips_are_new_cuts_and_new_seeds_never_the_held_out_ones(tmp
 
 
 def test_bench_summary_without_baseline_runs_reports_the_policy_only():
-    from agent.commands.tracker import _summarize
+    from agent.cli.tracker import _summarize
 
     frames, e = 50, np.full(29, 0.02)
     cond = {"fell": False, "sq": (frames * e**2).tolist(), "err": (frames * e).tolist(),
@@ -464,8 +463,7 @@ def test_bench_tracker_scores_a_users_clips_policy_only(tmp_path, monkeypatch, c
 
     from agent import cli
 
-    from gesture.motion import G1Motion
-
+    from control.motion import G1Motion
     calm = random_gesture(7, seconds=2.0)
     calm.save(tmp_path / "calm.npz")
     # The same keyframes five times faster: more than the motors can give, so it is skipped.
@@ -497,7 +495,7 @@ def test_policy_only_pushes_the_policy_as_the_full_benchmark_does(monkeypatch):
     from types import SimpleNamespace
 
     import control.rollout
-    from agent.commands.tracker import _evaluate_clip
+    from agent.cli.tracker import _evaluate_clip
 
     pushes = []
 

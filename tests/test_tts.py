@@ -212,7 +212,7 @@ def test_speak_and_features_commands(voice: T.TTS, tmp_path: Path) -> None:
     import typer
     from typer.testing import CliRunner
 
-    from agent.commands import speech
+    from agent.cli.output import speech
 
     app, bench, train = typer.Typer(), typer.Typer(), typer.Typer()
     speech.register(app, bench, train)

@@ -1,0 +1,203 @@
+"""Commands of the gesture-library concern: list, show, validate, add, import-seg, and the bench."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from agent.cli.output import print_metrics
+from control.rollout import CONTROLLERS
+from gesture.library.model import (
+    GestureLibrary,
+    LibraryError,
+    LibraryReport,
+    ValidationOptions,
+    load_library,
+)
+
+console = Console(stderr=True)
+library_app = typer.Typer(
+    help="The semantic gesture library (SeG schema): browse, check, extend, import SeG.",
+    no_args_is_help=True,
+)
+
+_LIBRARY_HELP = "Gesture library directory (default: the built-in G1 library)."
+
+
+def _options(library: Path | None, simulate: bool, controller: str) -> ValidationOptions:
+    """The built-in library is held to its authoring rules too (home pose, 1.2-4 s)."""
+    if controller not in CONTROLLERS:
+        raise LibraryError(f"--controller must be one of {', '.join(CONTROLLERS)}")
+    if library is None:
+        from gesture.library.builtin import BUILTIN_VALIDATION
+
+        return ValidationOptions(**{**BUILTIN_VALIDATION.__dict__, "simulate": simulate,
+                                    "controller": controller})  # fmt: skip
+    return ValidationOptions(simulate=simulate, controller=controller)
+
+
+def _validate(lib: GestureLibrary, options: ValidationOptions) -> LibraryReport:
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeRemainingColumn(), console=console, transient=True) as bar:  # fmt: skip
+        task = bar.add_task("validating", total=len(lib))
+        return lib.validate(options, progress=lambda r: bar.update(
+            task, advance=1, description=f"validating {r.name}"))  # fmt: skip
+
+
+def list_gestures(library: Path | None = typer.Option(None, "--library", help=_LIBRARY_HELP)):
+    """List the gestures of a library."""
+    lib = load_library(library)
+    table = Table(title=f"{len(lib)} gestures, {len(lib.labels)} labels "
+                  f"({lib.root or 'built-in'})", show_lines=False)  # fmt: skip
+    # The label is the name without its clip number (SeG naming), so it is not repeated.
+    table.add_column("name", no_wrap=True)
+    table.add_column("meaning", min_width=14)
+    table.add_column("s", no_wrap=True, justify="right")
+    table.add_column("stroke s", no_wrap=True)
+    table.add_column("tags", overflow="ellipsis", no_wrap=True, max_width=14)
+    for e in lib:
+        p = e.phases
+        table.add_row(e.name, e.meaning, f"{e.duration:.2f}",
+                      f"{p.stroke_start:.2f}-{p.stroke_end:.2f}", ", ".join(e.tags))  # fmt: skip
+    Console().print(table)
+
+
+def show(
+    label: str = typer.Argument(..., help="Label (HAND WAVE) or entry name (HAND_WAVE-1)."),
+    library: Path | None = typer.Option(None, "--library", help=_LIBRARY_HELP),
+    out: Path | None = typer.Option(None, "-o", "--out", help="Write a preview recording (.rrd)."),
+    controller: str = typer.Option("baseline", help=f"One of {', '.join(CONTROLLERS)}."),
+):
+    """Show one gesture's metadata; with -o, replay it in the sim into a rerun recording."""
+    lib = load_library(library)
+    e = lib.get(label)
+    others = [x.name for x in lib.lookup(e.label) if x.name != e.name]
+    out_console = Console()
+    out_console.print(f"[bold]{e.label}[/] ({e.name}, index {e.index or '-'})")
+    for key, value in (("meaning", e.meaning), ("description", e.description),
+                       ("example", e.example), ("source", e.source),
+                       ("tags", ", ".join(e.tags)), ("duration", f"{e.duration:.2f} s"),
+                       ("other clips", ", ".join(others))):  # fmt: skip
+        if value:
+            out_console.print(f"  {key:>12}: {value}")
+    marks = ", ".join(f"{k} {v:.2f}" for k, v in e.phases.to_dict().items())
+    out_console.print(f"  {'phases':>12}: {marks} ({e.phases_from})")
+    if out is None:
+        return
+    from agent.media.motion_replay import ReplayOptions, replay_to_recording
+
+    with console.status(f"simulating {e.name} ({e.duration:.1f} s) with the {controller} "
+                        "controller"):  # fmt: skip
+        result = replay_to_recording(e.motion, out, ReplayOptions(controller=controller))
+    state = f"[red]fell[/] at {result.fall_time:.2f} s" if result.fell else "[green]stayed up[/]"
+    console.print(f"{e.name}: robot {state}; arm RMSE {result.joint_rmse[15:].mean():.4f} rad "
+                  f"-> {out}")  # fmt: skip
+
+
+def validate(
+    directory: Path | None = typer.Argument(None, help="Library directory (default: built-in)."),
+    simulate: bool = typer.Option(True, "--sim/--no-sim", help="Also run every clip in the sim."),
+    controller: str = typer.Option("baseline", help=f"One of {', '.join(CONTROLLERS)}."),
+):
+    """Check every clip: joint limits (5 % margin), self-collision, phases, falls in the sim."""
+    lib = load_library(directory)
+    report = _validate(lib, _options(directory, simulate, controller))
+    bad = [r for r in report.entries if not r.ok]
+    for r in bad:
+        console.print(f"[red]{r.name}[/]: {r.summary()}")
+    m = report.metrics()
+    console.print(f"{m['entries']} clips, {m['labels']} labels: {m['limit_violations']} limit "
+                  f"violations, {m['self_collision_frames']} self-collision frames, "
+                  f"{m['falls']} falls" + ("" if simulate else " (not simulated)"))  # fmt: skip
+    if bad:
+        console.print(f"[red]{len(bad)} of {len(lib)} clips failed[/]")
+        raise typer.Exit(1)
+    console.print("[green]all clips valid[/]")
+
+
+def add(
+    clip: Path = typer.Argument(..., help="A .bvh (retargeted, upper body) or G1Motion .npz."),
+    label: str = typer.Option(..., "--label", help="SeG-style label, e.g. 'HAND WAVE'."),
+    meaning: str = typer.Option(..., "--meaning", help="Contextual meaning, e.g. 'greeting'."),
+    out: Path = typer.Option(..., "-o", "--out", help="Library directory (created if absent)."),
+    description: str = typer.Option("", help="What the gesture looks like."),
+    example: str = typer.Option("", help="An example sentence it goes with."),
+    tags: str = typer.Option("", help="Comma-separated tags."),
+    source: str = typer.Option("", help="Copyright source (default: the file name)."),
+):
+    """Add one clip to a library directory, with its phases detected automatically."""
+    from gesture.library.model import add_clip
+
+    with console.status(f"adding {clip.name}"):
+        e = add_clip(out, clip, label, meaning, description=description, example=example,
+                     tags=tags.split(","), source=source)  # fmt: skip
+    p = e.phases
+    console.print(f"added {e.name} ({e.duration:.2f} s, stroke {p.stroke_start:.2f}-"
+                  f"{p.stroke_end:.2f} s) to {out}")  # fmt: skip
+
+
+def import_seg(
+    seg_dir: Path = typer.Argument(..., help="SeG_dataset/ (SeG_list.xlsx and bvh/)."),
+    out: Path = typer.Option(..., "-o", "--out", help="New library directory, outside the repo."),
+    workers: int = typer.Option(min(2, os.cpu_count() or 1), help="Retargeting processes."),
+    skip_bad: bool = typer.Option(False, "--skip-bad", help="Leave out BVH files that fail."),
+):
+    """Retarget a SeG dataset you downloaded yourself into a gesture library directory."""
+    from gesture.library.model import check_import_target, plan_seg_import
+    from gesture.library.model import import_seg as run_import
+
+    check_import_target(out)  # refuse the source tree before any work
+    plan = plan_seg_import(seg_dir)  # and read the sheet: row errors before any retargeting
+    console.print(f"{len(plan.rows)} labels, {plan.num_clips} clips to retarget "
+                  f"on {workers} process(es)")  # fmt: skip
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeRemainingColumn(), console=console) as bar:  # fmt: skip
+        task = bar.add_task("retargeting", total=plan.num_clips)
+        result = run_import(
+            seg_dir,
+            out,
+            workers=workers,
+            skip_bad=skip_bad,
+            plan=plan,
+            progress=lambda done, total, name: bar.update(
+                task, completed=done, description=f"retargeting {name}"
+            ),
+        )
+    for warning in result.warnings:
+        console.print(f"[yellow]warning:[/] {warning}")
+    for path, why in result.failed:
+        console.print(f"[yellow]skipped:[/] {path}: {why}")
+    lib = result.library
+    console.print(f"wrote {len(lib)} clips of {len(lib.labels)} labels to {out}; check them "
+                  f"with `g1talk library validate {out}`")  # fmt: skip
+
+
+def bench_library(
+    library: Path | None = typer.Option(None, "--library", help=_LIBRARY_HELP),
+    json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON (last line)."),
+    controller: str = typer.Option("baseline", help=f"One of {', '.join(CONTROLLERS)}."),
+):
+    """Validate every clip (limits, self-collision, sim rollout) and report library metrics."""
+    lib = load_library(library)
+    report = _validate(lib, _options(library, True, controller))
+    metrics = report.metrics()
+    if not json_out:
+        for r in report.entries:
+            if not r.ok:
+                console.print(f"[red]{r.name}[/]: {r.summary()}")
+    print_metrics(console, metrics, json_out)
+
+
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
+    library_app.command("list")(list_gestures)
+    library_app.command()(show)
+    library_app.command()(validate)
+    library_app.command()(add)
+    library_app.command("import-seg")(import_seg)
+    app.add_typer(library_app, name="library")
+    bench.command("library")(bench_library)

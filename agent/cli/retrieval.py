@@ -1,0 +1,169 @@
+"""Commands of the semantic-retrieval concern: `retrieve` and `bench retrieval`.
+
+`g1talk bench retrieval --cases FILE.jsonl [--library DIR] [--llm off|on] [--model PATH] --json`
+runs every case `{"text", "label"}` (label: a library label or NONE) through
+`GestureRetriever.analyze` as one turn and prints one JSON object as its last stdout line:
+
+    n                      cases in the file
+    top1                   over the cases with a label: the fraction whose chosen gesture (the
+                           highest-scoring gesture the retriever returns for the text; none if it
+                           returns none) is that label. A NONE answer to a labelled case is a miss.
+    top5                   over the cases with a label: the fraction whose label is among the
+                           first 5 labels of the ranking (`rank`: every label by its best score
+                           over the clauses, threshold and LLM ignored).
+    none_precision         of the cases the retriever answered with no gesture, the fraction
+                           labelled NONE (null when it never answered none).
+    none_recall            of the cases labelled NONE, the fraction answered with no gesture.
+    accuracy               over all cases: the answer (label or NONE) equals the case's label.
+    distinct_labels_ratio  distinct labels among the retriever's chosen gestures / distinct
+                           labels among the cases' labels (NONE left out of both): 1.0 is as
+                           varied as the set; a retriever stuck on HAND WAVE gets 1/40.
+    max_label_share        the largest share of all chosen gestures that one label takes.
+    ms_per_case            mean wall time of one case's `analyze` call (choice and ranking come
+                           from the same pass) in ms, after the embedder and the library index
+                           are loaded and one warm-up case; the LLM stage's time is included.
+    n_labelled, n_none     cases with a label / labelled NONE.
+    threshold, llm, labels the similarity threshold used, whether the LLM stage ran, library labels.
+    calibrated_threshold   the threshold with the best accuracy on this file (LLM off only),
+    cv_*                   and 5-fold cross-validated metrics of thresholds calibrated that way
+                           (each fold's threshold fitted on the other four; single best clause).
+
+`g1talk retrieve "text"` prints each clause's shortlist and the turn's choices as tables.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from agent.cli.output import print_metrics
+from control.errors import UserError
+
+console = Console(stderr=True)
+
+_LIBRARY_HELP = "Gesture library directory (default: the built-in G1 library)."
+_LLM_HELP = "off: embeddings only (default); on: a local GGUF chooses among the shortlist."
+_MODEL_HELP = "GGUF for --llm on (default: the packaged SmolLM2-135M)."
+
+
+class RetrievalCommandError(UserError):
+    """A bad flag of a retrieval command."""
+
+
+def _llm_flag(value: str) -> bool:
+    value = value.strip().lower()
+    if value not in ("on", "off"):
+        raise RetrievalCommandError(f"--llm must be on or off, not {value!r}")
+    return value == "on"
+
+
+def _retriever(library, llm: str, model: Path | None, threshold: float | None,
+               shortlist: int | None = None):  # fmt: skip
+    """A retriever over `library` (a directory, None for the built-in, or a loaded library)."""
+    from gesture.library.model import GestureLibrary, load_library
+    from gesture.retrieval.retriever import GestureRetriever, RetrievalConfig
+
+    use_llm = _llm_flag(llm)
+    if model is not None and not use_llm:
+        raise RetrievalCommandError("--model is the GGUF of the LLM stage: add --llm on")
+    if threshold is not None and not -1.0 <= threshold <= 3.0:
+        raise RetrievalCommandError(f"--threshold {threshold}: expected a similarity in [-1, 3]")
+    changes: dict = {"llm": use_llm, "llm_model": model}
+    if threshold is not None:
+        changes["threshold"] = threshold
+    if shortlist is not None:
+        if shortlist < 1:
+            raise RetrievalCommandError("--shortlist must be at least 1")
+        changes["shortlist"] = shortlist
+    lib = library if isinstance(library, GestureLibrary) else load_library(library)
+    with console.status("loading the sentence embedder and the library index"):
+        return GestureRetriever(lib, RetrievalConfig(**changes))
+
+
+def retrieve(
+    text: str = typer.Argument(..., help="The reply text to find gestures for."),
+    library: Path | None = typer.Option(None, "--library", help=_LIBRARY_HELP),
+    llm: str = typer.Option("off", "--llm", help=_LLM_HELP),
+    model: Path | None = typer.Option(None, "--model", help=_MODEL_HELP),
+    threshold: float | None = typer.Option(None, "--threshold",
+                                           help="Similarity below which a clause gets none."),
+    shortlist: int = typer.Option(5, "--shortlist", help="Labels shown per clause."),
+):  # fmt: skip
+    """Show the gesture shortlist of each clause of TEXT and the gestures chosen."""
+    r = _retriever(library, llm, model, threshold, shortlist)
+    result = r.analyze(text)
+    out = Console()
+    if not result.clauses:
+        out.print("no words in the text: no gestures")
+        return
+    for clause in result.clauses:
+        table = Table(title=f"clause {clause.index + 1}: {clause.text!r}", title_justify="left")
+        for col, justify in (("#", "right"), ("label", "left"), ("score", "right"),
+                             ("similarity", "right"), ("lexical", "right"),
+                             ("probe", "right"), ("best matching text", "left")):  # fmt: skip
+            table.add_column(col, justify=justify, overflow="fold")
+        for k, c in enumerate(clause.shortlist, 1):
+            mark = "[bold green]" if c.label == clause.choice else ""
+            end = "[/]" if mark else ""
+            table.add_row(str(k), f"{mark}{c.label}{end}", f"{c.score:.3f}",
+                          f"{c.similarity:.3f}", f"{c.lexical:.2f}", f"{c.probability:.2f}",
+                          c.best_text)  # fmt: skip
+        table.caption = f"→ {clause.choice or 'no gesture'} ({clause.reason})"
+        out.print(table)
+    chosen = Table(title=f"gestures (threshold {r.config.threshold:.2f}"
+                   f"{', LLM ' + str(r.chooser.path.name) if r.chooser else ''})")  # fmt: skip
+    for col in ("label", "clip", "anchor word", "word #", "time s", "score", "clause"):
+        chosen.add_column(col, overflow="fold")
+    for g in result.retrievals:
+        chosen.add_row(g.label, g.entry_name, g.anchor_word, str(g.anchor_index),
+                       f"{g.time:.2f}", f"{g.score:.3f}", g.clause)  # fmt: skip
+    if not result.retrievals:
+        chosen.add_row("none", "", "", "", "", "", "")
+    out.print(chosen)
+
+
+def bench_retrieval(
+    cases: Path | None = typer.Option(None, "--cases",
+                                      help="JSONL of {text, label} (default: the shipped set)."),
+    library: Path | None = typer.Option(None, "--library", help=_LIBRARY_HELP),
+    llm: str = typer.Option("off", "--llm", help=_LLM_HELP),
+    model: Path | None = typer.Option(None, "--model", help=_MODEL_HELP),
+    threshold: float | None = typer.Option(None, "--threshold",
+                                           help="Override the calibrated NONE threshold."),
+    json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON (last line)."),
+    show_misses: bool = typer.Option(False, "--misses", help="List the cases answered wrong."),
+):  # fmt: skip
+    """Top-1/top-5 retrieval, NONE precision, label variety and speed on a labelled set."""
+    from gesture.library.model import load_library
+    from gesture.retrieval.retriever import (
+        calibrate_threshold,
+        case_metrics,
+        cross_validated,
+        load_cases,
+        run_cases,
+    )
+
+    lib = load_library(library)
+    rows = load_cases(cases, lib.labels)  # a bad file fails before the models load
+    r = _retriever(lib, llm, model, threshold)
+    with console.status(f"retrieving {len(rows)} cases"):
+        outcomes = run_cases(r, rows)
+    metrics = case_metrics(outcomes)
+    metrics.update(threshold=r.config.threshold, llm=r.chooser is not None, labels=len(r.labels))
+    if r.chooser is None:
+        metrics["calibrated_threshold"] = calibrate_threshold(outcomes)
+        metrics.update(cross_validated(outcomes))
+    if show_misses:
+        for o in outcomes:
+            if o.predicted != o.case.label:
+                console.print(f"line {o.case.line}: {o.case.text!r}: {o.case.label} -> "
+                              f"{o.predicted} (ranked {', '.join(o.ranked[:3])})")  # fmt: skip
+    print_metrics(console, metrics, json_out)
+
+
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
+    app.command()(retrieve)
+    bench.command("retrieval")(bench_retrieval)

@@ -1,0 +1,480 @@
+"""Commands of the agent: chat, run, say, demo, view, and the turn and soak benchmarks."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from importlib import resources
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+from agent.cli.output import print_metrics
+from control.errors import UserError
+
+console = Console(stderr=True)
+
+DEMO_DIALOGUE = "demo.yaml"
+BENCH_MESSAGES = "bench_messages.txt"
+CHAT_HELP = ("/help  this help    /save [PATH.rrd]  copy the recording so far    "
+             "/quit  leave (Ctrl-D too)")  # fmt: skip
+
+
+class AgentCommandError(UserError):
+    """A bad path or option given to an agent command."""
+
+
+def data_file(name: str) -> Path:
+    return Path(str(resources.files("agent.data").joinpath(name)))
+
+
+def _check_out(path: Path, flag: str, suffix: str) -> Path:
+    path = path.expanduser()
+    if path.suffix.lower() != suffix:
+        raise AgentCommandError(f"{flag} {path}: the file name must end in {suffix}")
+    if not path.resolve().parent.is_dir():
+        raise AgentCommandError(f"{flag} {path}: folder {path.resolve().parent} does not exist")
+    return path
+
+
+def _config(controller: str, model: str | None, voice: Path | None, library: Path | None,
+            realtime: bool, beats: bool = True, seed: int = 0, prompt_style: str | None = None):
+    from agent.app.session import SessionConfig
+    from control.rollout import CONTROLLERS
+
+    if controller not in CONTROLLERS:
+        raise AgentCommandError(f"--controller {controller!r}: use one of {', '.join(CONTROLLERS)}")
+    if library is not None and not Path(library).is_dir():
+        raise AgentCommandError(f"--library {library}: not a folder")
+    return SessionConfig(controller=controller, model=model,
+                         voice=str(voice) if voice is not None else None, library=library,
+                         realtime=realtime, beats=beats, seed=seed,
+                         prompt_style=prompt_style)  # fmt: skip
+
+
+# Options shared by the commands that run turns.
+_MODEL = typer.Option(None, "--model", help="LLM: a GGUF file, or smollm2 / gemma3 "
+                      "(default smollm2; or set G1TALK_MODEL).")  # fmt: skip
+_STYLE = typer.Option(None, "--prompt-style", help="chatml, template (the GGUF's own chat "
+                      "template) or transcript (base models); default: by model.")  # fmt: skip
+_VOICE = typer.Option(None, "--voice", help="A piper .onnx voice (default: joe, en_US).")
+_LIBRARY = typer.Option(None, "--library", help="A gesture library folder (default: built in).")
+_CONTROLLER = typer.Option("policy", "--controller",
+                           help="policy (the MotionTracker), baseline or pd.")  # fmt: skip
+_VIDEO = typer.Option(None, "--video", help="Also render the recording to this MP4 (with sound).")
+_REALTIME = typer.Option(False, "--realtime/--offline",
+                         help="Play the speech and pace the sim on the wall clock "
+                         "(default: offline, as fast as it can).")  # fmt: skip
+
+
+class _Printer:
+    """Turn callbacks that show a turn in the terminal."""
+
+    def __init__(self, stream_tokens: bool = False):
+        from agent.app.session import TurnCallbacks
+
+        self.stream_tokens = stream_tokens
+        self.callbacks = TurnCallbacks(
+            on_token=self._token if stream_tokens else None,
+            on_gesture=self._gesture,
+            on_event=self._event,
+        )
+        self._streamed = False
+
+    def _token(self, piece: str) -> None:
+        if not self._streamed:
+            console.print("[dim]G1 (thinking):[/] ", end="")
+            self._streamed = True
+        console.print(f"[dim]{piece}[/]", end="", soft_wrap=True, highlight=False)
+
+    def _gesture(self, t: float, ev) -> None:
+        console.print(f"  [cyan]gesture[/] {ev.label} on '{ev.anchor_word}' at {t:.2f} s",
+                      highlight=False)  # fmt: skip
+
+    def _event(self, t: float, kind: str, text: str) -> None:
+        console.print(f"  [yellow]{kind}[/] at {t:.2f} s: {text}", highlight=False)
+
+    def turn(self, result) -> None:
+        if self._streamed:
+            console.print()
+            self._streamed = False
+        who = "G1" if result.role == "user" else "G1 (scripted)"
+        console.print(f"[bold green]{who}:[/] {result.reply}", highlight=False)
+        console.print(f"  [dim]{result.speech_s:.1f} s of speech in {result.wall_s:.1f} s, "
+                      f"{len(result.gestures)} gestures, {result.falls} falls[/]")  # fmt: skip
+
+
+def _render_video(rrd: Path, video: Path) -> None:
+    from agent.media.render import RenderOptions, render_recording
+
+    with console.status(f"rendering {video.name}"):
+        result = render_recording(rrd, video, RenderOptions())
+    console.print(f"{video}: {result.frames} frames, {result.duration_s:.1f} s"
+                  + (", with audio" if result.audio else ""))  # fmt: skip
+
+
+def _run_recorded(out: Path, video: Path | None, config, body) -> list:
+    """Open a session on `out`, run `body(session, printer)`, finalize; then render the video."""
+    from agent.app.session import Session
+
+    out = _check_out(out, "-o", ".rrd")
+    if video is not None:
+        video = _check_out(video, "--video", ".mp4")
+        from agent.media.video import select_backend
+
+        select_backend()  # no GL backend: say so before the turns run
+    printer = _Printer()
+    with console.status("loading the voice, the gesture models and the tracker"):
+        session = Session(config, out, report=lambda m: console.print(f"[yellow]{m}[/]"))
+    with session:
+        session.warm()
+        results = body(session, printer)
+    falls = session.falls
+    console.print(f"{out}: {len(results)} turns, {session.time:.1f} s, {falls} falls")
+    if video is not None:
+        _render_video(out, video)
+    return results
+
+
+# ----------------------------------------------------------------------------- commands
+
+
+def say(
+    text: str = typer.Argument(..., help="What the robot says (verbatim)."),
+    out: Path = typer.Option(Path("say.rrd"), "-o", "--out", help="The recording to write."),
+    video: Path | None = _VIDEO,
+    voice: Path | None = _VOICE,
+    library: Path | None = _LIBRARY,
+    controller: str = _CONTROLLER,
+    realtime: bool = _REALTIME,
+) -> None:
+    """The robot says TEXT with gestures; the whole turn goes to a recording."""
+    if not text.strip():
+        raise AgentCommandError("nothing to say: the text is empty")
+    config = _config(controller, None, voice, library, realtime)
+
+    def body(session, printer):
+        result = session.say(text, printer.callbacks)
+        printer.turn(result)
+        return [result]
+
+    _run_recorded(out, video, config, body)
+
+
+def run(
+    dialogue: Path = typer.Argument(..., metavar="DIALOGUE.yaml", help="A dialogue file."),
+    out: Path = typer.Option(..., "-o", "--out", help="The recording to write (.rrd)."),
+    video: Path | None = _VIDEO,
+    model: str | None = _MODEL,
+    prompt_style: str | None = _STYLE,
+    voice: Path | None = _VOICE,
+    library: Path | None = _LIBRARY,
+    controller: str = _CONTROLLER,
+    realtime: bool = _REALTIME,
+) -> None:
+    """Run a dialogue file (user: turns answered by the LLM, robot: turns said verbatim)."""
+    from agent.app.dialogue import load_dialogue
+
+    d = load_dialogue(dialogue)  # schema errors before anything loads
+    config = _config(controller, model, voice, library, realtime, prompt_style=prompt_style)
+    _run_dialogue(d, out, video, config)
+
+
+def _run_dialogue(d, out: Path, video: Path | None, config) -> None:
+    def body(session, printer):
+        results = []
+        if d.title:
+            session.log_event(session.time, f"dialogue: {d.title}", kind="session")
+            console.print(f"[bold]{d.title}[/]")
+        for turn in d.turns:
+            if turn.role == "user":
+                console.print(f"[bold blue]you:[/] {turn.text}", highlight=False)
+            from agent.app.session import SessionError
+
+            try:
+                r = (session.respond if turn.role == "user" else session.say)(
+                    turn.text, printer.callbacks, pause=turn.pause)  # fmt: skip
+            except SessionError as exc:
+                raise SessionError(f"{d.path}:{turn.line}: {exc}") from None
+            printer.turn(r)
+            results.append(r)
+        return results
+
+    _run_recorded(out, video, config, body)
+
+
+def demo(
+    out: Path = typer.Option(Path("demo.rrd"), "-o", "--out", help="The recording to write."),
+    video: Path | None = _VIDEO,
+    model: str | None = _MODEL,
+    controller: str = _CONTROLLER,
+    realtime: bool = _REALTIME,
+) -> None:
+    """The bundled dialogue (scripted lines and one LLM answer) into demo.rrd."""
+    from agent.app.dialogue import load_dialogue
+
+    d = load_dialogue(data_file(DEMO_DIALOGUE))
+    _run_dialogue(d, out, video, _config(controller, model, None, None, realtime))
+    console.print(f"open it with `g1talk view {out}`, or `g1talk render {out} -o demo.mp4`")
+
+
+def chat(
+    record: Path | None = typer.Option(None, "--record", help="Keep the recording here (.rrd)."),
+    model: str | None = _MODEL,
+    prompt_style: str | None = _STYLE,
+    voice: Path | None = _VOICE,
+    library: Path | None = _LIBRARY,
+    controller: str = _CONTROLLER,
+    realtime: bool = typer.Option(True, "--realtime/--offline",
+                                  help="Play speech and run the sim on the wall clock "
+                                  "(default), or as fast as possible."),  # fmt: skip
+) -> None:
+    """Talk with the robot in the terminal: it answers, speaks and gestures (recorded)."""
+    from agent.app.session import Session
+
+    if record is not None:
+        record = _check_out(record, "--record", ".rrd")
+    config = _config(controller, model, voice, library, realtime, prompt_style=prompt_style)
+    tmp = None
+    path = record
+    if path is None:
+        tmp = tempfile.TemporaryDirectory(prefix="g1talk-chat-")
+        path = Path(tmp.name) / "chat.rrd"
+    printer = _Printer(stream_tokens=True)
+    try:
+        with console.status("loading the LLM, the voice, the gesture models and the tracker"):
+            session = Session(config, path, report=lambda m: console.print(f"[yellow]{m}[/]"))
+            try:
+                session.warm(llm=True)
+            except BaseException:
+                session.close(graceful=False)
+                raise
+        console.print(f"[bold]g1talk chat[/] ({session.llm.path.name}); {CHAT_HELP}")
+        with session:
+            while True:
+                console.print("[bold blue]you>[/] ", end="")
+                line = sys.stdin.readline()
+                if not line:  # end of input
+                    console.print()
+                    break
+                line = line.strip()
+                if not line:
+                    continue
+                if line.startswith("/"):
+                    if not _chat_command(line, session, path):
+                        break
+                    continue
+                try:
+                    printer.turn(session.respond(line, printer.callbacks, pause=0.3))
+                except UserError as exc:  # one bad turn does not end the chat
+                    console.print(f"[red]error:[/] {exc}", highlight=False)
+        console.print(f"bye ({len(session.turns)} turns"
+                      + (f", recorded in {record})" if record else ")"))  # fmt: skip
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+
+
+def _chat_command(line: str, session, path: Path) -> bool:
+    """Handle a /command; False means quit."""
+    cmd, _, arg = line.partition(" ")
+    cmd = cmd.lower()
+    if cmd in ("/quit", "/exit", "/q"):
+        return False
+    if cmd in ("/help", "/?"):
+        console.print(CHAT_HELP)
+        return True
+    if cmd == "/save":
+        dest = Path(arg.strip() or "chat.rrd").expanduser()
+        try:
+            dest = _check_out(dest, "/save", ".rrd")
+        except AgentCommandError as exc:
+            console.print(f"[red]{exc}[/]")
+            return True
+        session.recorder.flush()
+        session.recorder.rec.flush()
+        if dest.resolve() != path.resolve():
+            shutil.copyfile(path, dest)
+        console.print(f"saved the recording so far to {dest} ({session.time:.1f} s)")
+        return True
+    console.print(f"[red]unknown command {cmd}[/]; {CHAT_HELP}")
+    return True
+
+
+def view(
+    recording: Path = typer.Argument(..., metavar="OUT.rrd", help="A g1talk recording."),
+) -> None:
+    """Open a recording in the rerun viewer, or say how to open it where none can start."""
+    from agent.media.rrd_reader import RecordingError
+
+    if not recording.is_file():
+        raise RecordingError(f"recording not found: {recording}")
+    try:
+        from rerun.chunk import RrdReader
+
+        RrdReader(str(recording))
+    except Exception as exc:
+        raise RecordingError(f"{recording} is not a readable rerun recording ({exc})") from None
+    viewer = shutil.which("rerun")
+    display = (sys.platform in ("darwin", "win32") or os.environ.get("DISPLAY")
+               or os.environ.get("WAYLAND_DISPLAY"))  # fmt: skip
+    if viewer and display:
+        # This project never phones home: turn the viewer's analytics off first.
+        subprocess.run([viewer, "analytics", "disable"], capture_output=True, check=False)
+        subprocess.Popen([viewer, str(recording)], start_new_session=True)
+        console.print(f"opened {recording} in the rerun viewer")
+        return
+    why = "no display" if viewer else "no rerun viewer on PATH"
+    typer.echo(f"{why} here, so no viewer can start. To look at {recording}:\n"
+               f"  - on a machine with a screen: pip install rerun-sdk==0.41.*; "
+               f"rerun analytics disable; rerun {recording.name}\n"
+               f"  - or without a viewer: g1talk render {recording} -o "
+               f"{recording.with_suffix('.mp4').name} (video) or -o "
+               f"{recording.with_suffix('.png').name} (contact sheet)")  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- benchmarks
+
+
+def bench_messages(path: Path | None = None) -> list[str]:
+    p = path or data_file(BENCH_MESSAGES)
+    try:
+        lines = p.read_text(encoding="utf-8").splitlines()
+    except OSError as exc:
+        raise AgentCommandError(f"--messages {p}: {exc}") from None
+    msgs = [ln.strip() for ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
+    if not msgs:
+        raise AgentCommandError(f"--messages {p}: no messages")
+    return msgs
+
+
+def _rel(embedder, a: list[str], b: list[str]) -> list[float]:
+    va, vb = embedder.encode(a), embedder.encode(b)
+    return [float(x @ y) for x, y in zip(va, vb)]
+
+
+def bench_turn(
+    json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON (last line)."),
+    model: str | None = _MODEL,
+    prompt_style: str | None = _STYLE,
+    controller: str = _CONTROLLER,
+    messages: Path | None = typer.Option(None, help="Messages, one a line (default: the 30)."),
+    limit: int | None = typer.Option(None, help="Only the first N messages."),
+    replies: Path | None = typer.Option(None, help="Also write each message and reply (JSONL)."),
+) -> None:
+    """Whole turns, offline, default models: latency, speed and reply quality over 30 messages."""
+    from agent.app.llm import reply_ok
+    from agent.app.session import Session
+    from gesture.retrieval.retriever import get_embedder
+
+    msgs = bench_messages(messages)[:limit]
+    config = _config(controller, model, None, None, False, prompt_style=prompt_style)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="g1talk-bench-turn-") as tmp:
+        with Session(config, Path(tmp) / "bench.rrd") as session:
+            session.warm(llm=True)
+            for k, msg in enumerate(msgs):
+                r = session.respond(msg, pause=0.3)
+                rows.append(r)
+                if not json_out:
+                    console.print(f"{k + 1:>2} {msg} -> {r.reply}  [dim]({r.first_audio_s:.2f} s "
+                                  f"to audio, rtf {r.rtf:.2f})[/]", highlight=False)  # fmt: skip
+            model_name = session.llm.path.name
+    emb = get_embedder()
+    rel = _rel(emb, msgs, [r.reply for r in rows])
+    speech = sum(r.speech_s for r in rows)
+    wall = sum(r.wall_s for r in rows)
+    tokens = sum(r.llm_tokens for r in rows)
+    llm_s = sum(r.llm_s for r in rows)
+    fa = [r.first_audio_s for r in rows if r.first_audio_s is not None]
+    fm = [r.first_motion_s for r in rows if r.first_motion_s is not None]
+    metrics = {
+        "turns": len(rows),
+        "time_to_first_audio_s": round(sum(fa) / len(fa), 3),
+        "time_to_first_motion_s": round(sum(fm) / len(fm), 3),
+        "turn_rtf": round(speech / wall, 3),
+        "llm_tok_s": round(tokens / llm_s, 1) if llm_s > 0 else None,
+        "reply_ok_rate": round(sum(reply_ok(r.reply) for r in rows) / len(rows), 3),
+        "reply_relevance": round(sum(rel) / len(rel), 3),
+        "raw_reply_ok_rate": round(sum(reply_ok(r.raw_reply.strip()) for r in rows) / len(rows), 3),
+        "time_to_first_audio_max_s": round(max(fa), 3),
+        "mean_reply_words": round(sum(len(r.reply.split()) for r in rows) / len(rows), 1),
+        "speech_s": round(speech, 1),
+        # Working seconds per stage over all turns (stages overlap, so they sum past wall_s;
+        # physics includes the tracker and the recording).
+        "stage_s": {k: round(sum(r.stage_s.get(k, 0.0) for r in rows), 2)
+                    for k in ("llm", "speech", "gestures", "physics")},  # fmt: skip
+        "wall_s": round(wall, 2),
+        "gestures": sum(len(r.gestures) for r in rows),
+        "falls": sum(r.falls for r in rows),
+        "model": model_name,
+        "controller": controller,
+    }
+    if replies is not None:
+        with open(replies, "w", encoding="utf-8") as f:
+            for msg, r, c in zip(msgs, rows, rel):
+                f.write(json.dumps({"message": msg, "reply": r.reply, "raw": r.raw_reply,
+                                    "ok": reply_ok(r.reply), "relevance": round(c, 3)}) + "\n")
+    print_metrics(console, metrics, json_out)
+
+
+def bench_soak(
+    json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON (last line)."),
+    turns: int = typer.Option(100, "--turns", help="How many turns."),
+    model: str | None = _MODEL,
+    controller: str = _CONTROLLER,
+) -> None:
+    """Many turns in one session (LLM turns on the bench messages): errors, falls, memory."""
+    import psutil
+
+    from agent.app.session import Session
+
+    if turns < 2:
+        raise AgentCommandError("--turns must be at least 2")
+    msgs = bench_messages()
+    proc = psutil.Process()
+    config = _config(controller, model, None, None, False)
+    errors, rss = 0, []
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="g1talk-bench-soak-") as tmp:
+        with Session(config, Path(tmp) / "soak.rrd") as session:
+            session.warm(llm=True)
+            for k in range(turns):
+                try:
+                    session.respond(msgs[k % len(msgs)], pause=0.2)
+                except UserError as exc:
+                    errors += 1
+                    console.print(f"turn {k + 1}: {exc}")
+                rss.append(proc.memory_info().rss / 2**20)
+                if not json_out and (k + 1) % 10 == 0:
+                    console.print(f"{k + 1} turns, rss {rss[-1]:.0f} MB, {session.falls} falls")
+            falls = session.falls
+            session_s = session.time
+    metrics = {
+        "turns": turns,
+        "errors": errors,
+        "falls": falls,
+        "rss_growth_mb": round(rss[-1] - rss[0], 1),  # from after the first turn to the end
+        "rss_start_mb": round(rss[0], 1),
+        "rss_max_mb": round(max(rss), 1),
+        "rss_every_10_turns_mb": [round(x, 1) for x in rss[9::10]],
+        "session_s": round(session_s, 1),
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+    print_metrics(console, metrics, json_out)
+
+
+def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
+    app.command()(chat)
+    app.command()(run)
+    app.command()(say)
+    app.command()(demo)
+    app.command()(view)
+    bench.command("turn")(bench_turn)
+    bench.command("soak")(bench_soak)

@@ -1,0 +1,42 @@
+"""Replay a reference motion through the simulated G1 into a rerun recording."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from agent.media.rrd_writer import Recorder
+from control.robot import RobotConfig
+from control.rollout import Push, RolloutResult, make_controller, rollout
+from control.sim import G1Sim, SimConfig
+from control.motion import G1Motion
+@dataclass(frozen=True)
+class ReplayOptions:
+    controller: str = "baseline"
+    robot: RobotConfig = RobotConfig()
+    push: Push | None = None
+    ghost: bool = True
+    checkpoint: Path | None = None  # tracker policy weights (controller "policy")
+
+
+def replay_to_recording(motion: G1Motion, out: Path, options: ReplayOptions = ReplayOptions()
+                        ) -> RolloutResult:  # fmt: skip
+    """Track `motion` in the sim and write reference vs simulated robot to `out` (.rrd)."""
+    sim = G1Sim(SimConfig(robot=options.robot))
+    kwargs = {"checkpoint": options.checkpoint} if options.controller == "policy" else {}
+    controller = make_controller(options.controller, sim, **kwargs)
+    with Recorder(out, sim.model, ghost=options.ghost) as rec:
+        rec.log_event(0.0, f"replay {motion.source or 'motion'} with the {options.controller} "
+                      f"controller ({motion.duration:.1f} s)", kind="replay")  # fmt: skip
+
+        def on_frame(t, s, ref_qpos):
+            rec.log_frame(t, s.data, ref_qpos)
+
+        result = rollout(motion, sim, controller, on_frame=on_frame, stop_on_fall=False,
+                         push=options.push)
+        if result.fell:
+            rec.log_event(result.fall_time, "the robot fell", level="WARN", kind="fall")
+        if result.unstable:
+            rec.log_event(float(result.times[-1]) if len(result.times) else 0.0,
+                          "simulation became unstable and stopped", level="ERROR", kind="sim")  # fmt: skip
+    return result

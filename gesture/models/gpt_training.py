@@ -1,0 +1,368 @@
+"""Training of the Motion-GPT on a g1talk corpus (gesture/corpus/dataset.py), resumable.
+
+Data: every take of the corpus is tokenized once with the RVQ-VAE it is trained against
+(`MotionTokenizer.encode`) and its audio features pooled per token step; both are cached under
+`runs/gpt_cache/<rvq hash>-<corpus hash>.npz`, so a restart skips the encoding. Training windows
+are `window` steps at random places in the training takes (a share of them at a take's start,
+where generation starts from nothing); the loss is the mean cross-entropy of the 8 heads with
+the true coarser codes fed to the finer heads (teacher forcing). Validation loss on fixed
+windows of the validation split every `eval_every` steps.
+
+Files next to OUT: OUT (latest, what a restart resumes), OUT.state.safetensors (optimizer),
+OUT.best.safetensors (lowest validation loss), OUT.log.jsonl, OUT.png; checkpoint and log at
+least every `checkpoint_minutes`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from control.checkpoint_io import load_tensors, save_tensors
+from control.graceful import StopOnSignal
+from gesture.audio_features import FeatureNormalizer
+from gesture.models.motion_gpt import (
+    GPTConfig,
+    GPTError,
+    MotionGPT,
+    join_parts,
+    load_gpt,
+    normalize_steps,
+    pad_future,
+    pool_audio,
+    save_gpt,
+    tokenizer_hash,
+)
+from gesture.models.rvq import PARTS, MotionTokenizer
+
+CACHE_DIR = Path("runs/gpt_cache")
+
+
+@dataclass
+class GPTTrainConfig:
+    steps: int = 8000
+    batch: int = 24
+    lr: float = 5e-4
+    warmup: int = 200
+    weight_decay: float = 0.05
+    start_share: float = 0.1  # windows that begin at a take's start
+    eval_every: int = 100
+    val_windows: int = 64
+    seed: int = 0
+    checkpoint_minutes: float = 5.0
+    max_minutes: float = 0.0  # stop (and save) after this long; 0: run all steps
+
+
+@dataclass
+class TokenSplit:
+    """One split's takes as token steps: codes (n, K) chain-ordered and raw pooled audio."""
+
+    take_ids: list[str]
+    codes: list[np.ndarray]
+    audio: list[np.ndarray]
+
+    @property
+    def steps(self) -> int:
+        return int(sum(len(c) for c in self.codes))
+
+
+@dataclass
+class TokenData:
+    splits: dict[str, TokenSplit]
+    audio_norm: FeatureNormalizer
+    rvq_hash: str
+    data_hash: str
+
+
+def tokenize_corpus(corpus, tok: MotionTokenizer, cfg: GPTConfig,
+                    cache_dir: Path | None = CACHE_DIR) -> TokenData:  # fmt: skip
+    """All splits of a corpus as token steps, from the cache when it holds this RVQ and corpus."""
+    rvq_hash = tokenizer_hash(tok)
+    name = f"{rvq_hash}-{corpus.data_hash[:16]}-L{cfg.levels}.npz"
+    file = None if cache_dir is None else Path(cache_dir) / name
+    if file is not None and file.is_file():
+        return _read_cache(file, rvq_hash, corpus.data_hash)
+    splits = {}
+    for split in ("train", "validation", "test"):
+        ids, codes, audio = [], [], []
+        for take_id in corpus.take_ids(split):
+            take = corpus.take(take_id)
+            c = join_parts(tok.encode(take.motion), cfg)
+            a = pool_audio(take.audio)
+            n = min(len(c), len(a))
+            if n < 2:
+                continue
+            ids.append(take_id)
+            codes.append(c[:n])
+            audio.append(a[:n])
+        splits[split] = TokenSplit(ids, codes, audio)
+    data = TokenData(splits, corpus.fit_normalizer("train"), rvq_hash, corpus.data_hash)
+    if file is not None:
+        _write_cache(file, data)
+    return data
+
+
+def _write_cache(file: Path, data: TokenData) -> None:
+    arrays = {"norm_mean": data.audio_norm.mean, "norm_std": data.audio_norm.std,
+              "norm_count": np.int64(data.audio_norm.count)}  # fmt: skip
+    for split, s in data.splits.items():
+        arrays[f"{split}/ids"] = np.array(s.take_ids, dtype=str)
+        for k, (c, a) in enumerate(zip(s.codes, s.audio)):
+            arrays[f"{split}/{k}/codes"] = c
+            arrays[f"{split}/{k}/audio"] = a
+    file.parent.mkdir(parents=True, exist_ok=True)
+    tmp = file.with_suffix(".tmp.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(file)  # never leave half a cache behind
+
+
+def _read_cache(file: Path, rvq_hash: str, data_hash: str) -> TokenData:
+    with np.load(file, allow_pickle=False) as z:
+        splits = {}
+        for split in ("train", "validation", "test"):
+            ids = [str(x) for x in z[f"{split}/ids"]]
+            splits[split] = TokenSplit(ids, [z[f"{split}/{k}/codes"] for k in range(len(ids))],
+                                       [z[f"{split}/{k}/audio"] for k in range(len(ids))])  # fmt: skip
+        norm = FeatureNormalizer(z["norm_mean"], z["norm_std"], int(z["norm_count"]))
+    return TokenData(splits, norm, rvq_hash, data_hash)
+
+
+class WindowSampler:
+    """Random training windows: audio (B, T + lookahead, A), previous codes (B, T, K), target
+    codes (B, T, K)."""
+
+    def __init__(self, split: TokenSplit, norm: FeatureNormalizer, window: int, seed: int,
+                 start_share: float = 0.1, lookahead: int = 0):  # fmt: skip
+        if not split.codes:
+            raise GPTError("no training take has at least two token steps")
+        self.codes = split.codes
+        self.lookahead = lookahead
+        # A take's end looks ahead into its last step repeated, as a stream piece's end does.
+        self.audio = [pad_future(normalize_steps(a, norm), lookahead) for a in split.audio]
+        self.window = min(window, max(len(c) for c in self.codes))
+        self.start_share = start_share
+        lengths = np.array([len(c) for c in self.codes], float)
+        self.p = lengths / lengths.sum()
+        self.rng = np.random.default_rng(seed)
+
+    def window_at(self, k: int, s: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        c, a = self.codes[k], self.audio[k]
+        w, n, la = self.window, min(self.window, len(c) - s), self.lookahead
+        audio = np.zeros((w + la, a.shape[1]), np.float32)
+        prev = np.full((w, c.shape[1]), -1, np.int64)
+        target = np.full((w, c.shape[1]), -100, np.int64)  # -100: padding, ignored by the loss
+        audio[: n + la] = a[s : s + n + la]
+        target[:n] = c[s : s + n]
+        prev[1:n] = c[s : s + n - 1]
+        if s > 0:
+            prev[0] = c[s - 1]
+        return audio, prev, target
+
+    def batch(self, n: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        rows = []
+        for k in self.rng.choice(len(self.codes), size=n, p=self.p):
+            last = max(0, len(self.codes[k]) - self.window)
+            s = 0 if self.rng.random() < self.start_share else int(self.rng.integers(0, last + 1))
+            rows.append(self.window_at(k, s))
+        return tuple(torch.from_numpy(np.stack(x)) for x in zip(*rows))  # type: ignore[return-value]
+
+    def fixed(self, count: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None:
+        """Up to `count` evenly spread windows (validation)."""
+        rows = []
+        for k, c in enumerate(self.codes):
+            for s in range(0, max(1, len(c) - self.window + 1), self.window):
+                rows.append(self.window_at(k, s))
+        if not rows:
+            return None
+        pick = np.linspace(0, len(rows) - 1, min(count, len(rows))).round().astype(int)
+        return tuple(torch.from_numpy(np.stack([rows[i][j] for i in pick])) for j in range(3))  # type: ignore[return-value]
+
+
+def head_losses(logits: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(mean cross-entropy over heads, per-head cross-entropy (K,)) ignoring padding."""
+    b, t, k, c = logits.shape
+    ce = F.cross_entropy(logits.reshape(-1, c), target.reshape(-1), ignore_index=-100,
+                         reduction="none").view(b, t, k)  # fmt: skip
+    valid = (target >= 0).float()
+    per_head = (ce * valid).sum((0, 1)) / valid.sum((0, 1)).clamp(min=1)
+    return per_head.mean(), per_head
+
+
+def data_levels(data: TokenData) -> int | None:
+    """Residual levels per part in tokenized data (None when it holds no take)."""
+    for split in data.splits.values():
+        if split.codes:
+            return split.codes[0].shape[1] // len(PARTS)
+    return None
+
+
+def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = GPTTrainConfig(),
+              model_cfg: GPTConfig = GPTConfig(), progress=None, sources: str = ""
+              ) -> MotionGPT:  # fmt: skip
+    """Train (or resume from OUT) a Motion-GPT on tokenized data; returns the model."""
+    torch.manual_seed(cfg.seed)
+    out = Path(out)
+    log_path = out.with_suffix(".log.jsonl")
+    state_path = out.with_suffix(".state.safetensors")
+    best_path = out.with_suffix(".best.safetensors")
+    step, best = 0, float("inf")
+    if out.is_file():
+        model, norm, meta = load_gpt(out)
+        if meta.get("rvq_hash") != data.rvq_hash:
+            raise GPTError(f"{out} was trained against RVQ-VAE {meta.get('rvq_hash')}, this data "
+                           f"is tokenized by {data.rvq_hash}; use a new -o")  # fmt: skip
+        given = data_levels(data)
+        if given is not None and given != model.cfg.levels:
+            raise GPTError(f"{out} predicts {model.cfg.levels} levels but the data is tokenized "
+                           f"to {given}; pass its --levels or use a new -o")  # fmt: skip
+        step, best = int(meta.get("step", 0)), float(meta.get("best_val", float("inf")))
+        data.audio_norm = norm
+        _trim_log(log_path, step)
+    else:
+        model = MotionGPT(model_cfg)
+    model.train()
+    opt = torch.optim.AdamW(_param_groups(model, cfg.weight_decay), lr=cfg.lr, betas=(0.9, 0.95))
+    if step and state_path.is_file():
+        _load_optimizer(opt, state_path)
+    la = model.cfg.lookahead
+    train = WindowSampler(data.splits["train"], data.audio_norm, model.cfg.window,
+                          cfg.seed + step, cfg.start_share, la)  # fmt: skip
+    val_split = data.splits.get("validation")
+    val = (WindowSampler(val_split, data.audio_norm, model.cfg.window, 0, lookahead=la)
+           .fixed(cfg.val_windows) if val_split is not None and val_split.codes else None)  # fmt: skip
+    meta = {"rvq_hash": data.rvq_hash, "rvq_step": tok_meta.get("step"),
+            "data_hash": data.data_hash, "data": sources, "train_config": asdict(cfg),
+            "train_steps": data.splits["train"].steps}  # fmt: skip
+    t_start = last_save = time.time()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    names = [f"{p}{lv}" for p, lv in model.cfg.chain]
+    with log_path.open("a") as log, StopOnSignal() as stop:
+        while step < cfg.steps:
+            lr = _lr(cfg, step)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            audio, prev, target = train.batch(cfg.batch)
+            loss, per_head = head_losses(model(audio, prev, target), target)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+            step += 1
+            rec = {"step": step, "lr": lr, "loss": float(loss.detach()),
+                   **{f"ce_{n}": round(float(v), 4) for n, v in zip(names, per_head.detach())}}  # fmt: skip
+            if val is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
+                rec["val_loss"] = evaluate_loss(model, val)
+                if rec["val_loss"] < best:
+                    best = rec["val_loss"]
+                    save_gpt(model, data.audio_norm, best_path, {**meta, "step": step,
+                                                                 "best_val": best})  # fmt: skip
+            if progress is not None:
+                progress(rec)
+            out_of_time = cfg.max_minutes > 0 and time.time() - t_start > 60 * cfg.max_minutes
+            final_step = out_of_time or stop.requested
+            if step % 10 == 0 or "val_loss" in rec or step == cfg.steps or final_step:
+                log.write(json.dumps(rec) + "\n")
+                log.flush()
+            due = time.time() - last_save > 60 * cfg.checkpoint_minutes
+            if due or step == cfg.steps or final_step:
+                save_gpt(model, data.audio_norm, out, {**meta, "step": step, "best_val": best})
+                _save_optimizer(opt, state_path)
+                last_save = time.time()
+            if final_step:
+                break
+    plot_gpt_log(log_path, out.with_suffix(".png"))
+    stop.raise_if_requested()
+    model.eval()
+    return model
+
+
+@torch.no_grad()
+def evaluate_loss(model: MotionGPT, windows) -> float:
+    was = model.training
+    model.eval()
+    try:
+        loss, _ = head_losses(model(*windows[:2], windows[2]), windows[2])
+        return round(float(loss), 4)
+    finally:
+        model.train(was)
+
+
+def _lr(cfg: GPTTrainConfig, step: int) -> float:
+    if step < cfg.warmup:
+        return cfg.lr * (step + 1) / cfg.warmup
+    frac = (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup)
+    return float(cfg.lr * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * min(1.0, frac)))))
+
+
+def _param_groups(model: MotionGPT, weight_decay: float) -> list[dict]:
+    # Weight decay on matrices only: norms, biases and positions are not shrunk.
+    decay = [p for n, p in model.named_parameters() if p.dim() >= 2 and n != "pos"]
+    rest = [p for n, p in model.named_parameters() if p.dim() < 2 or n == "pos"]
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": rest, "weight_decay": 0.0}]
+
+
+def _save_optimizer(opt: torch.optim.Optimizer, path: Path) -> None:
+    """AdamW moments as safetensors (no pickle), keyed by parameter index."""
+    tensors = {}
+    for i, st in opt.state_dict()["state"].items():
+        for k, v in st.items():
+            tensors[f"{i}.{k}"] = v if torch.is_tensor(v) else torch.tensor(float(v))
+    save_tensors(tensors, path, {"kind": "adamw state"})
+    path.with_suffix(".json").unlink(missing_ok=True)  # the moments need no readable twin
+
+
+def _load_optimizer(opt: torch.optim.Optimizer, path: Path) -> None:
+    tensors, _ = load_tensors(path, GPTError, "optimizer state", "delete it to start afresh")
+    sd = opt.state_dict()
+    state: dict[int, dict] = {}
+    for key, v in tensors.items():
+        i, k = key.split(".", 1)
+        state.setdefault(int(i), {})[k] = v
+    sd["state"] = state
+    try:
+        opt.load_state_dict(sd)
+    except (ValueError, KeyError) as exc:
+        raise GPTError(f"{path} does not fit this model ({exc}); delete it to start afresh") from None
+
+
+def _trim_log(log_path: Path, step: int) -> None:
+    """Drop log rows past the checkpoint a resume starts from (they will be trained again)."""
+    if not log_path.is_file():
+        return
+    rows = [x for x in log_path.read_text().splitlines() if x and json.loads(x)["step"] <= step]
+    log_path.write_text("".join(r + "\n" for r in rows))
+
+
+def plot_gpt_log(log_path: Path, out: Path) -> Path | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(x) for x in Path(log_path).read_text().splitlines() if x]
+    if not rows:
+        return None
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    ax[0].plot([r["step"] for r in rows], [r["loss"] for r in rows], lw=0.8, label="train")
+    val = [r for r in rows if "val_loss" in r]
+    if val:
+        ax[0].plot([r["step"] for r in val], [r["val_loss"] for r in val], "o-", ms=2,
+                   label="validation")  # fmt: skip
+    ax[0].set_title("cross-entropy, mean of the 8 heads")
+    for key in [k for k in rows[-1] if k.startswith("ce_")]:
+        ax[1].plot([r["step"] for r in rows], [r[key] for r in rows], lw=0.8, label=key[3:])
+    ax[1].set_title("train cross-entropy per head (part, level)")
+    for a in ax:
+        a.set_xlabel("step")
+        a.legend(fontsize=7)
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
