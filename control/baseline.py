@@ -1,6 +1,6 @@
 """Baseline tracking controller: PD with a target velocity plus whole-body inverse dynamics.
 
-PD alone cannot hold the G1 up with real gains (FACTS.md: it topples about the ankles in ~1.2 s).
+PD alone cannot hold the G1 up with real gains (it topples about the ankles in about 1.2 s).
 Each control step this controller
 1. asks for a base acceleration that pulls the pelvis back to its reference pose (a stiff
    virtual spring-damper on position and orientation: the balance feedback),
@@ -17,26 +17,16 @@ Each control step this controller
 from __future__ import annotations
 
 import copy
-import math
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from control.joints import GainSet, gains
+from control.motion.rotations import quat_conj, quat_mul, quat_to_rotvec, rotvec_between
+from control.reference import ReferenceFrame
 from control.robot import RobotIndex
 from control.sim import G1Sim
-from control.motion.rotations import quat_conj, quat_mul, quat_to_rotvec, rotvec_between
-@dataclass(frozen=True)
-class ReferenceFrame:
-    """What the robot should do at one control step."""
-
-    joint_pos: np.ndarray  # (29,)
-    joint_vel: np.ndarray  # (29,)
-    joint_acc: np.ndarray  # (29,)
-    root_pos: np.ndarray  # (3,) world
-    root_quat: np.ndarray  # (4,) wxyz
-    future_joint_pos: np.ndarray | None = None  # (n, 29) reference a few frames ahead
 
 
 @dataclass(frozen=True)

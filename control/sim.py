@@ -13,12 +13,11 @@ import numpy as np
 
 from control.joints import NUM_JOINTS, home_pose
 from control.robot import CONTROL_DECIMATION, RobotConfig, RobotIndex, load_model, robot_contacts
-from control.motion import pelvis below this is a fall
-FALL_TILT_DEG = 45.0  # torso tilt from vertical beyond this is a fall
-_SOLE_RADIUS = 0.005  # the menagerie's foot spheres
 from control.motion.rotations import quat_rotate
 
-FALL_HEIGHT = 0.55  # m
+FALL_HEIGHT = 0.55  # m, pelvis below this is a fall
+FALL_TILT_DEG = 45.0  # torso tilt from vertical beyond this is a fall
+_SOLE_RADIUS = 0.005  # the menagerie's foot spheres
 _BAD_STATE_WARNINGS = np.array([
     mujoco.mjtWarning.mjWARN_BADQPOS,
     mujoco.mjtWarning.mjWARN_BADQVEL,

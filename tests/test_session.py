@@ -8,8 +8,9 @@ import pytest
 
 from agent.app.dialogue import DialogueError, load_dialogue, parse_dialogue
 from agent.app.llm import FALLBACK_REPLY
-from agent.media.rrd_reader import read_recording
-from agent.app.session import ReplyStreamer, Session, SessionConfig, TurnCallbacks
+from agent.media import read_recording
+from agent.app.session import Session, SessionConfig, TurnCallbacks
+from agent.app.streaming import ReplyStreamer
 
 BASELINE = SessionConfig(controller="baseline", beats=False)
 

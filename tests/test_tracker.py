@@ -9,7 +9,7 @@ from control.baseline import BaselineController
 from control.tracker.clips import Clip, random_gesture
 from control.tracker.envs import Randomization, RewardConfig, TrackingEnvs
 from control.joints import G1_JOINTS, JOINT_INDEX
-from control.rollout import MotionReference
+from control.reference import ReferenceStream
 from control.sim import G1Sim
 from control.tracker.policy import (
     OBS_DIM,
@@ -32,7 +32,7 @@ def clips():
 def test_observation_and_action_follow_joint_order():
     sim = G1Sim()
     ctl = TrackerController(sim, model=ActorCritic())
-    ref = MotionReference.of(random_gesture(3, seconds=2.0), sim.control_dt)
+    ref = ReferenceStream.of(random_gesture(3, seconds=2.0), 1.0 / sim.control_dt)
     frame = ref.frame(10)
     obs = ctl._inputs(frame)
     from control.tracker.policy import observe
@@ -107,7 +107,7 @@ def test_zero_policy_output_is_exactly_the_baseline():
     sim = G1Sim()
     policy = TrackerController(sim, model=ActorCritic())  # output layer starts at zero
     baseline = BaselineController(sim)
-    ref = MotionReference.of(random_gesture(4, seconds=2.0), sim.control_dt)
+    ref = ReferenceStream.of(random_gesture(4, seconds=2.0), 1.0 / sim.control_dt)
     for k in (0, 20, 60):
         frame = ref.frame(k)
         assert np.array_equal(policy.targets(frame), baseline.targets(frame))
@@ -225,6 +225,7 @@ def test_ppo_improves_return_on_a_toy_tracking_task(tmp_path):
 def test_motor_demand_tells_executable_from_too_fast():
     from control.tracker.clips import motor_demand, split_executable
     from control.motion import G1Motion
+
     calm = random_gesture(3, seconds=4.0)
     demand = motor_demand(calm)
     assert demand.executable and 0.0 < demand.torque < 1.0 and 0.0 < demand.speed < 1.0
@@ -464,6 +465,7 @@ def test_bench_tracker_scores_a_users_clips_policy_only(tmp_path, monkeypatch, c
     from agent import cli
 
     from control.motion import G1Motion
+
     calm = random_gesture(7, seconds=2.0)
     calm.save(tmp_path / "calm.npz")
     # The same keyframes five times faster: more than the motors can give, so it is skipped.

@@ -3,30 +3,13 @@
 `g1talk gesture "text" -o OUT.rrd` speaks the text with piper, synthesizes the reference motion
 phrase by phrase (retrieval + Motion-GPT beats + latent fusion) and records it kinematically
 (no physics) with the audio, the words and the gesture events; `--npz` also saves the motion.
-
-`g1talk bench sync --json` synthesizes 30 turns (pairs of the shipped labelled retrieval
-sentences, seeded) and measures, for every semantic gesture placed, how far its stroke really is
-from the anchor word's prominent syllable (`WordProminence.peak_time`: the stressed vowel's
-energy/pitch peak). "Really" means found in the fused motion: the clip is slid over the decoded
-arms and the best-matching shift is added to the planned stroke (`gesture.fusion.stroke_lag`).
-
-    turns, gestures       turns synthesized, semantic gestures placed in them
-    offset_ms_mean/_p95   |found stroke - prominent syllable| in ms
-    signed_offset_ms_mean found - syllable (negative: the stroke leads)
-    stroke_rmse_mean      rad, fused arms vs the clip over its stroke (how much of the gesture
-                          survives the blend)
-    latent_share          fraction of gestures blended in the latent (the rest: motion space)
-    max_joint_speed       rad/s over all synthesized frames
-    synth_rtf             seconds of speech synthesized into motion per wall second
+`g1talk bench sync` runs the stroke-timing benchmark of `gesture.sync_bench`.
 """
 
 from __future__ import annotations
 
-import random
-import time
 from pathlib import Path
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -38,17 +21,12 @@ console = Console(stderr=True)
 _LIBRARY_HELP = "Gesture library directory (default: the built-in G1 library)."
 
 
-def _synthesizer(library: Path | None, beats: bool, seed: int, floor: float = 0.0,
-                 peak: float = 1.0):  # fmt: skip
-    from dataclasses import replace
-
-    from gesture.fusion import FusionConfig
-    from gesture.library.model import load_library
-    from gesture.synthesize import GestureSynthesizer, SynthesisConfig
+def _synthesizer(library: Path | None, beats: bool, seed: int):
+    from gesture.library import load_library
+    from gesture.synthesize import GestureSynthesizer
 
     lib = load_library(library) if library else None
-    cfg = SynthesisConfig(fusion=replace(FusionConfig(), floor=floor, peak=peak))
-    return GestureSynthesizer(lib, seed=seed, beats=beats, config=cfg)
+    return GestureSynthesizer(lib, seed=seed, beats=beats)
 
 
 def record_kinematic(out: Path, motion, utterance, events, title: str, speech_start: float = 0.0
@@ -57,7 +35,7 @@ def record_kinematic(out: Path, motion, utterance, events, title: str, speech_st
     (the speech starting `speech_start` seconds into the motion)."""
     import mujoco
 
-    from agent.media.rrd_writer import Recorder
+    from agent.media import Recorder
     from control.robot import RobotConfig, load_model
 
     model = load_model(RobotConfig())
@@ -94,7 +72,7 @@ def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
         """Speak TEXT, synthesize its gestures and record the kinematic motion (.rrd)."""
         import torch
 
-        from agent.speech.tts import assemble, get_tts
+        from agent.speech import assemble, get_tts
         from gesture.synthesize import concat_motions
 
         torch.set_num_threads(1)
@@ -136,68 +114,12 @@ def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print the JSON metrics line."),
     ) -> None:
         """Stroke timing against the anchor words' prominent syllables over synthesized turns."""
-        print_metrics(console, run_sync_bench(turns, library, beats, floor, peak, seed), as_json)
+        from rich.progress import track
 
+        from agent.speech.tts import get_tts
+        from gesture.sync_bench import SyncBenchConfig, run_sync_bench
 
-def sync_turn_texts(n: int, seed: int = 0) -> list[str]:
-    """n turns of two labelled sentences each from the shipped retrieval set."""
-    from gesture.retrieval.retriever import load_cases
-
-    cases = [c.text for c in load_cases() if c.label]
-    rng = random.Random(seed)
-    return [" ".join(rng.sample(cases, 2)) for _ in range(n)]
-
-
-def run_sync_bench(turns: int, library: Path | None, beats: bool, floor: float, peak: float,
-                   seed: int) -> dict:  # fmt: skip
-    import torch
-
-    from agent.speech.tts import get_tts
-    from control.joints import ARM_JOINTS
-    from gesture.fusion import stroke_lag
-    from gesture.synthesize import concat_motions
-
-    torch.set_num_threads(1)
-    synth = _synthesizer(library, beats, seed, floor, peak)
-    tts = get_tts()
-    offsets, signed, rmses, modes, speeds = [], [], [], [], []
-    speech_s, synth_s = 0.0, 0.0
-    from rich.progress import track
-
-    for text in track(sync_turn_texts(turns, seed), description="sync turns", console=console):
-        chunks = list(tts.stream(text))
-        turn = synth.turn()
-        t0 = time.perf_counter()
-        pieces = [turn.add(c).motion for c in chunks]
-        pieces.append(turn.finish().motion)
-        synth_s += time.perf_counter() - t0
-        speech_s += chunks[-1].end
-        m = concat_motions(pieces)
-        arms = m.joint_pos[:, list(ARM_JOINTS)]
-        first = turn.first_frame  # placements are in the turn's internal time
-        speeds.append(float(np.abs(np.diff(m.joint_pos, axis=0)).max() * m.fps))
-        for p, e in zip(turn.placements, turn.events):
-            found = p.stroke + stroke_lag(arms, first, p)
-            signed.append(1000 * (found - p.anchor_time))
-            offsets.append(abs(signed[-1]))
-            modes.append(e.blend)
-            ph = p.entry.phases
-            t = m.times + first / m.fps
-            stroke = (t >= p.turn_time(ph.stroke_start)) & (t <= p.turn_time(ph.stroke_end))
-            if stroke.any():
-                clip = p.clip_joints(t[stroke])[:, list(ARM_JOINTS)]
-                rmses.append(float(np.sqrt(np.mean((arms[stroke] - clip) ** 2))))
-    off = np.array(offsets) if offsets else np.zeros(1)
-    return {
-        "turns": turns,
-        "gestures": len(offsets),
-        "offset_ms_mean": round(float(off.mean()), 1),
-        "offset_ms_p95": round(float(np.percentile(off, 95)), 1),
-        "signed_offset_ms_mean": round(float(np.mean(signed)) if signed else 0.0, 1),
-        "stroke_rmse_mean": round(float(np.mean(rmses)) if rmses else 0.0, 4),
-        "latent_share": round(modes.count("latent") / max(len(modes), 1), 3),
-        "max_joint_speed": round(max(speeds), 2),
-        "synth_rtf": round(speech_s / max(synth_s, 1e-9), 2),
-        "beats": synth.beats,
-        "fusion": {"floor": floor, "peak": peak},
-    }
+        config = SyncBenchConfig(turns, library, beats, floor, peak, seed)
+        metrics = run_sync_bench(config, get_tts().stream, lambda texts: track(
+            texts, description="sync turns", console=console))
+        print_metrics(console, metrics, as_json)

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from importlib import resources
 from pathlib import Path
 
@@ -21,7 +19,6 @@ from control.errors import UserError
 console = Console(stderr=True)
 
 DEMO_DIALOGUE = "demo.yaml"
-BENCH_MESSAGES = "bench_messages.txt"
 CHAT_HELP = ("/help  this help    /save [PATH.rrd]  copy the recording so far    "
              "/quit  leave (Ctrl-D too)")  # fmt: skip
 
@@ -46,7 +43,7 @@ def _check_out(path: Path, flag: str, suffix: str) -> Path:
 def _config(controller: str, model: str | None, voice: Path | None, library: Path | None,
             realtime: bool, beats: bool = True, seed: int = 0, prompt_style: str | None = None):
     from agent.app.session import SessionConfig
-    from control.rollout import CONTROLLERS
+    from control.controllers import CONTROLLERS
 
     if controller not in CONTROLLERS:
         raise AgentCommandError(f"--controller {controller!r}: use one of {', '.join(CONTROLLERS)}")
@@ -111,7 +108,7 @@ class _Printer:
 
 
 def _render_video(rrd: Path, video: Path) -> None:
-    from agent.media.render import RenderOptions, render_recording
+    from agent.media import RenderOptions, render_recording
 
     with console.status(f"rendering {video.name}"):
         result = render_recording(rrd, video, RenderOptions())
@@ -126,7 +123,7 @@ def _run_recorded(out: Path, video: Path | None, config, body) -> list:
     out = _check_out(out, "-o", ".rrd")
     if video is not None:
         video = _check_out(video, "--video", ".mp4")
-        from agent.media.video import select_backend
+        from agent.media import select_backend
 
         select_backend()  # no GL backend: say so before the turns run
     printer = _Printer()
@@ -311,7 +308,7 @@ def view(
     recording: Path = typer.Argument(..., metavar="OUT.rrd", help="A g1talk recording."),
 ) -> None:
     """Open a recording in the rerun viewer, or say how to open it where none can start."""
-    from agent.media.rrd_reader import RecordingError
+    from agent.media import RecordingError
 
     if not recording.is_file():
         raise RecordingError(f"recording not found: {recording}")
@@ -342,23 +339,6 @@ def view(
 # ----------------------------------------------------------------------------- benchmarks
 
 
-def bench_messages(path: Path | None = None) -> list[str]:
-    p = path or data_file(BENCH_MESSAGES)
-    try:
-        lines = p.read_text(encoding="utf-8").splitlines()
-    except OSError as exc:
-        raise AgentCommandError(f"--messages {p}: {exc}") from None
-    msgs = [ln.strip() for ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
-    if not msgs:
-        raise AgentCommandError(f"--messages {p}: no messages")
-    return msgs
-
-
-def _rel(embedder, a: list[str], b: list[str]) -> list[float]:
-    va, vb = embedder.encode(a), embedder.encode(b)
-    return [float(x @ y) for x, y in zip(va, vb)]
-
-
 def bench_turn(
     json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON (last line)."),
     model: str | None = _MODEL,
@@ -369,59 +349,20 @@ def bench_turn(
     replies: Path | None = typer.Option(None, help="Also write each message and reply (JSONL)."),
 ) -> None:
     """Whole turns, offline, default models: latency, speed and reply quality over 30 messages."""
-    from agent.app.llm import reply_ok
-    from agent.app.session import Session
-    from gesture.retrieval.retriever import get_embedder
+    from agent.app.bench import load_bench_messages, run_turn_bench, write_replies
 
-    msgs = bench_messages(messages)[:limit]
+    msgs = load_bench_messages(messages)[:limit]
     config = _config(controller, model, None, None, False, prompt_style=prompt_style)
-    rows = []
-    with tempfile.TemporaryDirectory(prefix="g1talk-bench-turn-") as tmp:
-        with Session(config, Path(tmp) / "bench.rrd") as session:
-            session.warm(llm=True)
-            for k, msg in enumerate(msgs):
-                r = session.respond(msg, pause=0.3)
-                rows.append(r)
-                if not json_out:
-                    console.print(f"{k + 1:>2} {msg} -> {r.reply}  [dim]({r.first_audio_s:.2f} s "
-                                  f"to audio, rtf {r.rtf:.2f})[/]", highlight=False)  # fmt: skip
-            model_name = session.llm.path.name
-    emb = get_embedder()
-    rel = _rel(emb, msgs, [r.reply for r in rows])
-    speech = sum(r.speech_s for r in rows)
-    wall = sum(r.wall_s for r in rows)
-    tokens = sum(r.llm_tokens for r in rows)
-    llm_s = sum(r.llm_s for r in rows)
-    fa = [r.first_audio_s for r in rows if r.first_audio_s is not None]
-    fm = [r.first_motion_s for r in rows if r.first_motion_s is not None]
-    metrics = {
-        "turns": len(rows),
-        "time_to_first_audio_s": round(sum(fa) / len(fa), 3),
-        "time_to_first_motion_s": round(sum(fm) / len(fm), 3),
-        "turn_rtf": round(speech / wall, 3),
-        "llm_tok_s": round(tokens / llm_s, 1) if llm_s > 0 else None,
-        "reply_ok_rate": round(sum(reply_ok(r.reply) for r in rows) / len(rows), 3),
-        "reply_relevance": round(sum(rel) / len(rel), 3),
-        "raw_reply_ok_rate": round(sum(reply_ok(r.raw_reply.strip()) for r in rows) / len(rows), 3),
-        "time_to_first_audio_max_s": round(max(fa), 3),
-        "mean_reply_words": round(sum(len(r.reply.split()) for r in rows) / len(rows), 1),
-        "speech_s": round(speech, 1),
-        # Working seconds per stage over all turns (stages overlap, so they sum past wall_s;
-        # physics includes the tracker and the recording).
-        "stage_s": {k: round(sum(r.stage_s.get(k, 0.0) for r in rows), 2)
-                    for k in ("llm", "speech", "gestures", "physics")},  # fmt: skip
-        "wall_s": round(wall, 2),
-        "gestures": sum(len(r.gestures) for r in rows),
-        "falls": sum(r.falls for r in rows),
-        "model": model_name,
-        "controller": controller,
-    }
+
+    def show(k: int, msg: str, r) -> None:
+        if not json_out:
+            console.print(f"{k + 1:>2} {msg} -> {r.reply}  [dim]({r.first_audio_s:.2f} s "
+                          f"to audio, rtf {r.rtf:.2f})[/]", highlight=False)  # fmt: skip
+
+    bench = run_turn_bench(config, msgs, on_turn=show)
     if replies is not None:
-        with open(replies, "w", encoding="utf-8") as f:
-            for msg, r, c in zip(msgs, rows, rel):
-                f.write(json.dumps({"message": msg, "reply": r.reply, "raw": r.raw_reply,
-                                    "ok": reply_ok(r.reply), "relevance": round(c, 3)}) + "\n")
-    print_metrics(console, metrics, json_out)
+        write_replies(replies, bench)
+    print_metrics(console, bench.metrics, json_out)
 
 
 def bench_soak(
@@ -431,42 +372,10 @@ def bench_soak(
     controller: str = _CONTROLLER,
 ) -> None:
     """Many turns in one session (LLM turns on the bench messages): errors, falls, memory."""
-    import psutil
+    from agent.app.bench import run_soak_bench
 
-    from agent.app.session import Session
-
-    if turns < 2:
-        raise AgentCommandError("--turns must be at least 2")
-    msgs = bench_messages()
-    proc = psutil.Process()
     config = _config(controller, model, None, None, False)
-    errors, rss = 0, []
-    t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="g1talk-bench-soak-") as tmp:
-        with Session(config, Path(tmp) / "soak.rrd") as session:
-            session.warm(llm=True)
-            for k in range(turns):
-                try:
-                    session.respond(msgs[k % len(msgs)], pause=0.2)
-                except UserError as exc:
-                    errors += 1
-                    console.print(f"turn {k + 1}: {exc}")
-                rss.append(proc.memory_info().rss / 2**20)
-                if not json_out and (k + 1) % 10 == 0:
-                    console.print(f"{k + 1} turns, rss {rss[-1]:.0f} MB, {session.falls} falls")
-            falls = session.falls
-            session_s = session.time
-    metrics = {
-        "turns": turns,
-        "errors": errors,
-        "falls": falls,
-        "rss_growth_mb": round(rss[-1] - rss[0], 1),  # from after the first turn to the end
-        "rss_start_mb": round(rss[0], 1),
-        "rss_max_mb": round(max(rss), 1),
-        "rss_every_10_turns_mb": [round(x, 1) for x in rss[9::10]],
-        "session_s": round(session_s, 1),
-        "wall_s": round(time.perf_counter() - t0, 1),
-    }
+    metrics = run_soak_bench(config, turns, report=console.print, every=0 if json_out else 10)
     print_metrics(console, metrics, json_out)
 
 

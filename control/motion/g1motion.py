@@ -13,7 +13,7 @@ import numpy as np
 
 from control.errors import UserError
 from control.joints import G1_JOINTS, NUM_JOINTS, mirror_joints
-from control.motion.rotations import quat_conj, quat_mul, quat_normalize, quat_rotate, quat_slerp
+from control.motion.rotations import quat_conj, quat_mul, quat_rotate, quat_slerp, quat_to_rotvec
 
 REFERENCE_FPS = 50.0
 

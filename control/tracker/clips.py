@@ -2,9 +2,9 @@
 
 Sources, each optional except the procedural gestures:
 - random gestures: seeded minimum-jerk arm and waist motions (`random_gesture`),
-- the built-in gesture library (gesture.library.model, when present),
-- G1 Moves (../shared/data/g1-moves, CC BY 4.0): upper bodies on a standing robot (legs at home,
-  pelvis fixed) cut into windows,
+- a gesture library's clips, passed in by the caller,
+- G1 Moves (CC BY 4.0, bundled: control.motion.g1_moves): upper bodies on a standing robot (legs
+  at home, pelvis fixed) cut into windows,
 - any directory of G1Motion .npz files a user adds (e.g. retargeted BVH).
 The held-out split never enters training: whole G1 Moves files (every fifth, by name), random
 gestures from a separate seed range, and user clips by a stable hash of the file name. A third
@@ -22,7 +22,6 @@ others apart).
 from __future__ import annotations
 
 import hashlib
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,9 +31,8 @@ from control.errors import UserError
 from control.joints import HOME_PELVIS_HEIGHT, LEG_JOINTS, flips_in_mirror, home_pose
 from control.motion.keyframes import Keyframe, animate
 from control.motion import REFERENCE_FPS, G1Motion
+from control.motion.g1_moves import G1MovesSet
 
-G1_MOVES_ENV = "G1TALK_G1_MOVES"
-DEFAULT_G1_MOVES = Path(__file__).resolve().parents[3] / "shared" / "data" / "g1-moves"
 
 # Ranges (rad) random gestures draw from: a conversational gesture space, left arm given;
 # the right arm mirrors roll and yaw.
@@ -187,44 +185,30 @@ def windows(motion: G1Motion, seconds: float, name: str, source: str,
     return out
 
 
-def g1_moves_dir() -> Path | None:
-    env = os.environ.get(G1_MOVES_ENV)
-    path = Path(env) if env else DEFAULT_G1_MOVES
-    return path if path.is_dir() else None
-
-
 def _held_out_by_name(name: str, every: int = 5) -> bool:
     return int(hashlib.sha1(name.encode()).hexdigest(), 16) % every == 0
 
 
-def g1_moves_clips(root: Path, held_out: bool, seconds: float = 10.0,
+def g1_moves_clips(moves: G1MovesSet | Path | None, held_out: bool, seconds: float = 10.0,
                    offset: float = 0.0) -> list[Clip]:  # fmt: skip
     """G1 Moves upper bodies in windows from `offset` s on; every fifth file (sorted by name)
-    is held out."""
-    from control.motion.csv_io import load_csv
-
-    files = sorted(root.glob("*/*.csv"))
+    is held out. `moves`: the set, or a directory for `G1MovesSet.locate`."""
+    if not isinstance(moves, G1MovesSet):
+        moves = G1MovesSet.locate(moves)
     tag = f"@{offset:g}s" if offset else ""  # windows cut elsewhere get names of their own
     clips = []
-    for i, f in enumerate(files):
+    for i, name in enumerate(moves.names):
         if (i % 5 == 2) != held_out:
             continue
-        m = upper_body(load_csv(f).resample(REFERENCE_FPS))
-        clips += windows(m, seconds, f"g1moves/{f.stem}{tag}", "g1-moves", offset)
+        m = upper_body(moves.load(i).resample(REFERENCE_FPS))
+        clips += windows(m, seconds, f"g1moves/{name.split('/')[1]}{tag}", "g1-moves", offset)
     return clips
 
 
-def library_clips() -> list[Clip]:
-    import warnings
-
-    try:
-        from gesture.library.model import load_library
-
-        lib = load_library()
-    except (ImportError, UserError) as exc:
-        warnings.warn(f"tracker clips: no built-in gesture library ({exc})", stacklevel=2)
-        return []
-    return [Clip(f"library/{e.name}", e.motion.resample(REFERENCE_FPS), "library") for e in lib]
+def library_clips(motions: dict[str, G1Motion]) -> list[Clip]:
+    """Clips of a gesture library's motions, given by the caller as {entry name: motion}."""
+    return [Clip(f"library/{name}", m.resample(REFERENCE_FPS), "library")
+            for name, m in motions.items()]  # fmt: skip
 
 
 def user_clips(directory: Path, held_out: bool) -> list[Clip]:
@@ -252,13 +236,14 @@ def _random_clips(first: int, n: int, end: int | None, slowest: float) -> list[C
 
 
 def training_clips(n_random: int = 200, g1_moves: Path | None = None,
-                   extra_dirs: tuple[Path, ...] = ()) -> list[Clip]:  # fmt: skip
-    """Everything the tracker trains on: the executable clips of every source."""
+                   extra_dirs: tuple[Path, ...] = (),
+                   library: dict[str, G1Motion] | None = None) -> list[Clip]:  # fmt: skip
+    """Everything the tracker trains on: the executable clips of every source.
+
+    `library`: the gesture library's motions by entry name (the caller loads the library)."""
     clips = _random_clips(0, n_random, HELD_OUT_SEED0, slowest=0.7)
-    clips += library_clips()
-    root = g1_moves if g1_moves is not None else g1_moves_dir()
-    if root is not None:
-        clips += g1_moves_clips(root, held_out=False)
+    clips += library_clips(library or {})
+    clips += g1_moves_clips(g1_moves, held_out=False)
     for d in extra_dirs:
         clips += user_clips(d, held_out=False)
     return split_executable(clips)[0]
@@ -268,9 +253,7 @@ def held_out_clips(n_random: int = 30, g1_moves: Path | None = None,
                    extra_dirs: tuple[Path, ...] = ()) -> list[Clip]:  # fmt: skip
     """Clips the tracker never trains on, for the benchmark."""
     clips = _random_clips(HELD_OUT_SEED0, n_random, VALIDATION_SEED0, slowest=0.7)
-    root = g1_moves if g1_moves is not None else g1_moves_dir()
-    if root is not None:
-        clips += g1_moves_clips(root, held_out=True)
+    clips += g1_moves_clips(g1_moves, held_out=True)
     for d in extra_dirs:
         clips += user_clips(d, held_out=True)
     return clips
@@ -283,10 +266,7 @@ def validation_clips(n_random: int = 30, g1_moves: Path | None = None) -> list[C
     Brisk random gestures from a seed range of their own (tempo 1.0-1.6, the held-out 0.7-1.3)
     and the G1 Moves *training* files cut into windows 5 s later than the trainer cuts them:
     the same motions, so this part measures the policy on new cuts of what it trained on, not
-    on new motion. (Session 10 picked snapshots on this set; the pick did not carry over to
-    the held-out falls, see the README.)"""
+    on new motion, and a pick made here need not carry over to the held-out falls."""
     clips = _random_clips(VALIDATION_SEED0, n_random, None, slowest=1.0)
-    root = g1_moves if g1_moves is not None else g1_moves_dir()
-    if root is not None:
-        clips += g1_moves_clips(root, held_out=False, offset=5.0)
+    clips += g1_moves_clips(g1_moves, held_out=False, offset=5.0)
     return clips

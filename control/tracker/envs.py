@@ -26,9 +26,10 @@ from control.robot import (
     RobotIndex,
     build_spec,
 )
-from control.rollout import FUTURE_OFFSETS
+from control.reference import FUTURE_OFFSETS, joint_derivatives
 from control.tracker.policy import ObsInputs, action_scale, observe
 from control.motion.rotations import quat_conj, quat_mul, quat_to_rotvec
+
 KEY_BODIES = ("pelvis", "torso_link", "left_elbow_link", "right_elbow_link",
               "left_wrist_yaw_link", "right_wrist_yaw_link",
               "left_ankle_roll_link", "right_ankle_roll_link")  # fmt: skip
@@ -121,16 +122,14 @@ class ClipBank:
 
     @classmethod
     def build(cls, clips: list[Clip], model: mujoco.MjModel, control_dt: float) -> ClipBank:
-        from control.rollout import MotionReference
-
         idx = RobotIndex.of(model)
         d = mujoco.MjData(model)
         bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in KEY_BODIES]
         parts = {k: [] for k in ("q", "qd", "qdd", "rp", "rq", "bp", "tq")}
         starts, lengths, total = [], [], 0
         for clip in clips:
-            ref = MotionReference.of(clip.motion, control_dt)
-            m = ref.motion
+            m = clip.motion.resample(1.0 / control_dt)
+            joint_vel, joint_acc = joint_derivatives(m.joint_pos, m.dt)
             n = m.num_frames
             bp = np.zeros((n, len(bodies), 3))
             tq = np.zeros((n, 4))
@@ -140,7 +139,7 @@ class ClipBank:
                 mujoco.mj_kinematics(model, d)
                 bp[k] = d.xpos[bodies]
                 tq[k] = d.xquat[idx.torso]
-            for key, arr in zip(parts, (m.joint_pos, ref.joint_vel, ref.joint_acc, m.root_pos,
+            for key, arr in zip(parts, (m.joint_pos, joint_vel, joint_acc, m.root_pos,
                                         m.root_quat, bp, tq)):  # fmt: skip
                 parts[key].append(arr)
             starts.append(total)

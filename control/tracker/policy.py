@@ -33,14 +33,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from control.baseline import BaselineController, ReferenceFrame
+from control.baseline import BaselineController
 from control.checkpoint_io import load_tensors, save_tensors
 from control.errors import UserError
 from control.joints import (ARM_JOINTS, MIRROR_INDEX, MIRROR_SIGN, NUM_JOINTS, GainSet, gains,
                             home_pose, mirror_joints, signed_permutation)
-from control.rollout import FUTURE_OFFSETS  # reference frames ahead the policy sees
-from control.sim import G1Sim
 from control.motion.rotations import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
+from control.reference import FUTURE_OFFSETS, ReferenceFrame
+from control.sim import G1Sim
+
 OBS_DIM = 12 + NUM_JOINTS * (2 + len(FUTURE_OFFSETS) + 3)
 CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
 DEFAULT_CHECKPOINT = CHECKPOINT_DIR / "tracker.safetensors"
@@ -51,7 +52,7 @@ class TrackerError(UserError):
 
 
 ARM_ALPHA_MAX = 0.1  # rad: the arms' residual range (see action_scale)
-# Checkpoints written before the arm cap existed (session 3 and earlier) used this one.
+# Checkpoints written without an arm cap in their config used this one.
 LEGACY_ARM_ALPHA_MAX = 0.3
 
 
