@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from control.motion.rotations import axis_rotation
-from gesture.mocap.bvh import Skeleton, pose_to_values, write_bvh
+from gesture.mocap import Skeleton, pose_to_values, write_bvh
 
 # ----------------------------------------------------------------------------- rotations
 

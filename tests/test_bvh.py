@@ -9,7 +9,7 @@ import pytest
 from bvh_fixtures import arm_rotations, build, lafan_spec, seg_spec, standing_root, write_motion
 
 from control.motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quat, quat_to_matrix
-from gesture.mocap.bvh import (
+from gesture.mocap import (
     BVHError,
     format_bvh,
     load_bvh,
@@ -192,11 +192,11 @@ def test_malformed_inputs_name_file_and_line(seg_file, tmp_path):
 
 def _cli(monkeypatch, capsys, *args: str) -> tuple[int, str]:
     """Run the g1talk CLI in-process, the way the console script does; (exit code, stderr)."""
-    from agent import cli
+    from agent.cli.main import main
 
     monkeypatch.setattr(sys, "argv", ["g1talk", *args])
     with pytest.raises(SystemExit) as info:
-        cli.main()
+        main()
     return info.value.code, capsys.readouterr().err
 
 

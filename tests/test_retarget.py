@@ -23,7 +23,7 @@ from bvh_fixtures import (
 from control.joints import G1_JOINTS, HOME_PELVIS_HEIGHT, JOINT_INDEX, home_pose
 from control.motion import G1Motion
 from control.motion.csv_io import save_csv
-from gesture.mocap.retarget import (
+from gesture.mocap import (
     RetargetConfig,
     RetargetError,
     detect_preset,
@@ -217,7 +217,7 @@ def test_ground_correction_from_the_feet(tmp_path):
 def test_gesture_clip_quality(tmp_path):
     spec = seg_spec()
     root, rot = gesture_clip(spec, seconds=2.0, fps=60.0, seed=3)
-    path = write_motion(tmp_path / "gesture.mocap.bvh", spec, root, rot)
+    path = write_motion(tmp_path / "gesture.bvh", spec, root, rot)
     result = retarget_bvh(path, RetargetConfig())
     m = result.metrics
     assert result.motion.fps == 50.0 and result.source_fps == pytest.approx(60.0)
@@ -264,12 +264,12 @@ def test_csv_export(tmp_path):
 
 
 def _cli(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    from agent import cli
+    from agent.cli.main import main
 
     monkeypatch.setattr(sys, "argv", ["g1talk", *args])
     code = 0
     try:
-        cli.main()
+        main()
     except SystemExit as exc:
         code = exc.code or 0
     out = capsys.readouterr()

@@ -88,4 +88,4 @@ def test_axis_rotation_matches_scipy():
     angle = RNG.uniform(-3, 3, 10)
     for axis, name in enumerate("xyz"):
         np.testing.assert_allclose(rot.axis_rotation(axis, angle),
-                                   Rotation.from_euler(name, angle).as_matrix(), atol=1e-12)
+                                   Rotation.from_euler(name, angle[:, None]).as_matrix(), atol=1e-12)

@@ -15,7 +15,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from control.errors import UserError
-from gesture.mocap.retarget import BUILTIN_PRESETS, RetargetConfig, RetargetError
+from gesture.mocap import BUILTIN_PRESETS, RetargetConfig, RetargetError
 
 console = Console(stderr=True)
 
@@ -64,7 +64,7 @@ class _Done:
 def _job(src: str, dst: str, config: RetargetConfig, csv: bool) -> _Done:
     """Worker: retarget one file; a user error comes back as text so the batch goes on."""
     from control.motion.csv_io import save_csv
-    from gesture.mocap.retarget import retarget_bvh
+    from gesture.mocap import retarget_bvh
 
     try:
         result = retarget_bvh(src, config)
@@ -177,12 +177,11 @@ def bench_retarget(
     IK, post-processing and metrics), leaving out the one-time model build and file parsing,
     the way GMR is timed; cpu_fps the same per second of this process's CPU time.
     """
-    from gesture.mocap.bvh import load_bvh
-    from gesture.mocap.retarget import prepare, retarget_skeleton_motion
+    from gesture.mocap import load_bvh, retarget_skeleton_motion, warm_up_ik
 
     config = RetargetConfig(preset=preset, upper_body=upper_body, height=height)
     paths = _bvh_files(files)
-    prepare(upper_body)
+    warm_up_ik(upper_body)
     done: list[_Done] = []
     frames = 0
     wall = 0.0

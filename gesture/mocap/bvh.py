@@ -1,12 +1,11 @@
 """BVH motion capture files: reader, forward kinematics and writer.
 
-Our own parser rather than `bvhio` (PyPI, 1.5.4), which was tried on the cases this project must
-handle (a 64-joint, 241-frame SeG-style clip): a file with missing frames and a file without
-MOTION made it loop forever, a short frame line raised a bare IndexError, a non-number a
-SyntaxError naming the wrong line, NaN was accepted; it read the clip in 2.5 s plus 1.1 s for
-per-frame world positions (one PyGLM object per joint per frame), against 0.17 s for both here.
-The format is small; a reader that names the file and line of every problem and does FK as a
-few batched matrix products is less code than working around it.
+A hand-written parser, not `bvhio` (PyPI, 1.5.4): on a 64-joint, 241-frame SeG-style clip
+bvhio loops forever on a file with missing frames or without MOTION, raises a bare IndexError on
+a short frame line and a SyntaxError naming the wrong line on a non-number, accepts NaN, and
+takes 2.5 s to read the clip plus 1.1 s for per-frame world positions (one PyGLM object per
+joint per frame), against 0.17 s for both here. The format is small; this reader names the file
+and line of every problem and does FK as a few batched matrix products.
 
 What is accepted:
 - `HIERARCHY` with one `ROOT`, nested `JOINT`s and `End Site`s, any whitespace and line endings;
@@ -17,7 +16,7 @@ What is accepted:
 - `MOTION`, `Frames: N`, `Frame Time: dt`, then N lines of numbers. Lines after the N-th are
   ignored; fewer than N, a line with the wrong count, a non-number, NaN or inf is an error.
 
-World frame conversion (DESIGN.md: z up, x forward, metres):
+World frame conversion (the project's frame: z up, x forward, metres):
 - up axis `"y"` (the BVH convention): world (x, y, z) = file (z, x, y), a proper rotation that
   takes file +Y to world +Z and file +Z (where Y-up characters usually face) to world +X;
 - up axis `"z"`: file axes are kept;
