@@ -10,7 +10,6 @@ from __future__ import annotations
 from control.baseline import BaselineController, PDController
 from control.errors import UserError
 from control.sim import G1Sim
-from control.tracker.policy import TrackerController
 
 CONTROLLERS = ("baseline", "pd", "policy")
 
@@ -19,12 +18,15 @@ class ControllerError(UserError):
     """An unknown controller name."""
 
 
-def make_controller(name: str, sim: G1Sim, **kwargs) -> BaselineController | PDController:
+def make_controller(name: str, sim: G1Sim, **kwargs):
     """A controller by CLI name on `sim`; `kwargs` go to the policy (e.g. `checkpoint`)."""
     if name == "baseline":
         return BaselineController(sim)
     if name == "pd":
         return PDController(sim)
     if name == "policy":
+        # torch loads with the policy only: the baseline and PD need none of it.
+        from control.tracker.policy import TrackerController
+
         return TrackerController(sim, **kwargs)
     raise ControllerError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")

@@ -1,7 +1,7 @@
 """The G1's 29 joints, their order, gains and home pose: the one place these are written down.
 
 Everything in g1talk indexes joints in `G1_JOINTS` order (the menagerie model's order and the
-paper's tables). Gains are the two published sets of FACTS.md.
+paper's tables). Gains are the two published sets (Any2Track / OpenTrack and BeyondMimic / mjlab).
 """
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ class JointGains:
     velocity_limit: np.ndarray  # (29,) rad/s
 
 
-# Motor classes (FACTS.md): armature, BeyondMimic kp/kd, effort, velocity limit.
+# Motor classes: armature, BeyondMimic kp/kd, effort, velocity limit.
 _MOTORS = {
     "5020": (0.00361, 14.25, 0.907, 25.0, 37.0),
     "7520-14": (0.01018, 40.18, 2.558, 88.0, 32.0),
@@ -103,7 +103,7 @@ _LEG_MOTORS = ("7520-14", "7520-22", "7520-14", "7520-22", "2x5020", "2x5020")
 _ARM_MOTORS = ("5020", "5020", "5020", "5020", "5020", "4010", "4010")
 _MOTOR_OF_JOINT = _LEG_MOTORS * 2 + ("7520-14", "2x5020", "2x5020") + _ARM_MOTORS * 2
 
-# Any2Track / OpenTrack per-joint gains (FACTS.md table).
+# Any2Track / OpenTrack per-joint gains (what OpenTrack runs the real G1 with).
 _A2T_LEG = ((100, 100, 100, 200, 80, 20), (2, 2, 2, 4, 2, 1), (88, 139, 88, 139, 50, 50))
 _A2T_WAIST = ((300, 300, 300), (10, 10, 10), (88, 50, 50))
 _A2T_ARM = ((90, 60, 20, 60, 20, 20, 20), (2, 2, 1, 1, 1, 1, 1), (25, 25, 25, 25, 25, 5, 5))
@@ -129,7 +129,7 @@ def gains(gain_set: GainSet | str = GainSet.ANY2TRACK) -> JointGains:
 
 
 def home_pose() -> np.ndarray:
-    """Joint angles (29,) of a stance that stands under feedback (FACTS.md)."""
+    """Joint angles (29,) of a stance that stands under feedback."""
     q = np.zeros(NUM_JOINTS)
     for side, sign in (("left", 1.0), ("right", -1.0)):
         q[JOINT_INDEX[f"{side}_hip_pitch"]] = -0.1

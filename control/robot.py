@@ -2,7 +2,7 @@
 
 The menagerie model ships with kp=500 position servos (far stiffer than the real robot) and
 collision meshes on every link. We rebuild it with:
-- PD actuators with the per-joint kp, kd and effort limits of a published gain set (FACTS.md),
+- PD actuators with the per-joint kp, kd and effort limits of a published gain set (control.joints),
 - the motors' reflected armature on each joint,
 - foot contacts only through the menagerie's four sole spheres per foot, with rubber friction,
 - self-collision limited to what matters for gestures: forearms and hands against the torso,

@@ -287,7 +287,7 @@ def track_beats(onset_env: np.ndarray, fps: float = FPS) -> tuple[float, np.ndar
     """Tempo (bpm) and beat times by dynamic programming over the onset envelope (Ellis 2007).
 
     Written here rather than calling librosa.beat.beat_track: that one compiles numba code
-    without a cache, about 13 s at the start of every process on this machine.
+    without a cache, about 13 s at the start of every process on a two-core CPU.
     """
     import librosa
 

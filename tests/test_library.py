@@ -7,25 +7,28 @@ the tests, an xlsx in the real column layout and BVH files in SeG naming with kn
 import json
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from control.clearance import SelfCollisionChecker
 from control.joints import JOINT_INDEX, home_pose
-from gesture import builtin_gestures as bg
-from control.motion.keyframes import Keyframe, animate
-from gesture.library.model import (
+from control.motion import Keyframe, animate
+from gesture.library import (
+    BUILTIN_VALIDATION,
     METADATA_FILE,
     GestureEntry,
     GestureLibrary,
     LibraryError,
-    SelfCollisionChecker,
     ValidationOptions,
     add_clip,
+    authoring,
     detect_phases,
     import_seg,
     load_library,
     normalize_label,
+    plan_seg_import,
     read_seg_list,
     source_tree,
     validate_entry,
@@ -41,7 +44,7 @@ def builtin():
 
 def test_builtin_library_has_every_required_label(builtin):
     assert len(builtin) >= 40
-    assert set(bg.REQUIRED_LABELS) <= set(builtin.labels)
+    assert set(authoring.REQUIRED_LABELS) <= set(builtin.labels)
     home = home_pose()
     for e in builtin:
         assert e.meaning and e.description and e.example and e.tags, e.name
@@ -55,7 +58,8 @@ def test_builtin_library_has_every_required_label(builtin):
 
 def test_builtin_clips_respect_limits_and_never_touch_themselves(builtin):
     checker = SelfCollisionChecker()
-    options = ValidationOptions(simulate=False, require_home=True, duration_range=(1.2, 4.0))
+    options = replace(BUILTIN_VALIDATION, simulate=False)
+    assert options.require_home and options.duration_range == (1.2, 4.0)
     reports = [validate_entry(e, options, checker) for e in builtin]
     bad = {r.name: r.summary() for r in reports if not r.ok}
     assert not bad
@@ -67,12 +71,27 @@ def test_brisk_builtin_gestures_stay_up_with_the_baseline(builtin, label):
     assert report.fell is False, report.summary()
 
 
-def test_shipped_clips_match_the_authoring_code(builtin):
-    # hand_wave is pure joint-space keyframes (no IK), so it rebuilds in milliseconds.
-    fresh = bg.hand_wave(None).entry()
-    shipped = builtin.get("HAND WAVE")
-    assert np.allclose(fresh.motion.joint_pos, shipped.motion.joint_pos, atol=1e-9)
-    assert fresh.phases == shipped.phases
+def test_shipped_clips_match_the_keyframe_data(builtin):
+    # Gestures written in joint angles alone (no hand targets to solve) rebuild in milliseconds.
+    data = authoring.load_gesture_data()
+    joint_space = [g["label"] for g in data["gestures"] if '"ik"' not in json.dumps(g["poses"])]
+    assert "HAND WAVE" in joint_space and len(joint_space) >= 10
+    for label in joint_space:
+        fresh = authoring.spec(label).entry()
+        shipped = builtin.get(label)
+        # allclose: float round-off differs in the last bits between machines and numpy builds
+        assert np.allclose(fresh.motion.joint_pos, shipped.motion.joint_pos, atol=1e-9), label
+        assert fresh.phases == shipped.phases, label
+        assert fresh.metadata() | {"index": ""} == shipped.metadata() | {"index": ""}, label
+
+
+def test_keyframe_data_errors_name_the_gesture_and_pose():
+    builder = authoring.PoseBuilder()
+    with pytest.raises(authoring.GestureDataError, match=r"WAVE, pose 'b': no pose named 'a'"):
+        builder.pose(["a"], {}, "WAVE, pose 'b'")
+    with pytest.raises(authoring.GestureDataError, match=r"unknown pose kind 'leg'"):
+        builder.pose({"leg": {}}, {}, "WAVE")
+    assert builder.pose([{"waist": {"pitch": 0.1}}, "home"], {}, "WAVE")["waist_pitch"] == 0.1
 
 
 def test_lookup_by_label_name_and_source_mark(builtin):
@@ -364,8 +383,6 @@ def test_cli_reports_a_bad_row_in_one_line(tmp_path):
 
 
 def test_rows_differing_only_in_source_mark_share_their_clips(tmp_path):
-    from gesture.library.model import plan_seg_import
-
     rows = [["SA-010", "MOCCA", "HAND WAVE [1]", "wave", "greeting", "Hi."],
             ["SA-011", "Other", "hand wave [2]", "", "farewell", "Bye."]]  # fmt: skip
     seg = _write_seg(tmp_path, rows, {"HAND_WAVE-1.bvh": "", "HAND_WAVE-2.bvh": ""})

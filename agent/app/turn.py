@@ -22,16 +22,12 @@ import time
 from collections.abc import Callable
 from concurrent.futures import wait as wait_futures
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from agent.app.streaming import POLL_S, ReplyStreamer, run_stage, stage_items, timed
 from agent.speech import NothingToSayError, assemble
 from control.errors import UserError
 from control.reference import FUTURE_FRAMES
-
-if TYPE_CHECKING:  # the session drives its turns; a turn only reads and steps it
-    from agent.app.session import Session
-
 
 class SessionError(UserError):
     """A turn that cannot be spoken or a session option that cannot be used."""
@@ -73,6 +69,30 @@ class TurnCallbacks:
     on_event: Callable[[float, str, str], None] | None = None  # (time, kind, text)
 
 
+class TurnHost(Protocol):
+    """What a turn uses of its session (agent.app.session.Session): models, robot, recording."""
+
+    fps: float
+    synthesizer: object
+    llm: object
+    tts: object
+    reference: object  # control.reference.ReferenceStream
+    recorder: object | None
+    player: object | None
+    stage_pool: object  # concurrent.futures.ThreadPoolExecutor
+    turns: list
+
+    def log_event(self, t: float, text: str, kind: str = "info", level: str = "INFO") -> None: ...
+
+    def append_rest(self, seconds: float) -> None: ...
+
+    def step_to(self, k_end: int, callbacks=None, on_frame=None) -> int: ...
+
+    def halt(self) -> None: ...
+
+    def resume(self) -> None: ...
+
+
 @dataclass
 class _Stats:
     first_audio: float | None = None
@@ -86,7 +106,7 @@ class _Stats:
 class Turn:
     """One turn of `session`: `role` "user" (the LLM answers `text`) or "robot" (says it)."""
 
-    def __init__(self, session: Session, role: str, text: str,
+    def __init__(self, session: TurnHost, role: str, text: str,
                  callbacks: TurnCallbacks | None, pause: float) -> None:  # fmt: skip
         self.session, self.role, self.text, self.pause = session, role, text, pause
         self.cb = callbacks or TurnCallbacks()

@@ -1,4 +1,4 @@
-"""`g1talk doctor`: what this machine has for g1talk, as one table."""
+"""`g1talk doctor`: what the installation and the computer offer g1talk, as one table."""
 
 from __future__ import annotations
 

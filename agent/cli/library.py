@@ -11,14 +11,19 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from agent.cli.output import print_metrics
-from control.rollout import CONTROLLERS
-from gesture.library.model import (
+from control.controllers import CONTROLLERS
+from gesture.library import (
+    BUILTIN_VALIDATION,
     GestureLibrary,
     LibraryError,
     LibraryReport,
     ValidationOptions,
+    add_clip,
+    check_import_target,
     load_library,
+    plan_seg_import,
 )
+from gesture.library import import_seg as run_import
 
 console = Console(stderr=True)
 library_app = typer.Typer(
@@ -34,8 +39,6 @@ def _options(library: Path | None, simulate: bool, controller: str) -> Validatio
     if controller not in CONTROLLERS:
         raise LibraryError(f"--controller must be one of {', '.join(CONTROLLERS)}")
     if library is None:
-        from gesture.library.builtin import BUILTIN_VALIDATION
-
         return ValidationOptions(**{**BUILTIN_VALIDATION.__dict__, "simulate": simulate,
                                     "controller": controller})  # fmt: skip
     return ValidationOptions(simulate=simulate, controller=controller)
@@ -89,7 +92,7 @@ def show(
     out_console.print(f"  {'phases':>12}: {marks} ({e.phases_from})")
     if out is None:
         return
-    from agent.media.motion_replay import ReplayOptions, replay_to_recording
+    from agent.media import ReplayOptions, replay_to_recording
 
     with console.status(f"simulating {e.name} ({e.duration:.1f} s) with the {controller} "
                         "controller"):  # fmt: skip
@@ -131,8 +134,6 @@ def add(
     source: str = typer.Option("", help="Copyright source (default: the file name)."),
 ):
     """Add one clip to a library directory, with its phases detected automatically."""
-    from gesture.library.model import add_clip
-
     with console.status(f"adding {clip.name}"):
         e = add_clip(out, clip, label, meaning, description=description, example=example,
                      tags=tags.split(","), source=source)  # fmt: skip
@@ -148,9 +149,6 @@ def import_seg(
     skip_bad: bool = typer.Option(False, "--skip-bad", help="Leave out BVH files that fail."),
 ):
     """Retarget a SeG dataset you downloaded yourself into a gesture library directory."""
-    from gesture.library.model import check_import_target, plan_seg_import
-    from gesture.library.model import import_seg as run_import
-
     check_import_target(out)  # refuse the source tree before any work
     plan = plan_seg_import(seg_dir)  # and read the sheet: row errors before any retargeting
     console.print(f"{len(plan.rows)} labels, {plan.num_clips} clips to retarget "

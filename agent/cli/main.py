@@ -73,7 +73,7 @@ def limit_malloc_arenas(arenas: int = 2) -> None:
 
 
 def main() -> None:
-    # Nothing is ever fetched at run time (FACTS.md): keep the model hubs offline.
+    # Nothing is ever fetched at run time: keep the model hubs offline.
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
     limit_malloc_arenas()

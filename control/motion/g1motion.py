@@ -1,4 +1,4 @@
-"""`G1Motion`: the reference motion type every module exchanges (DESIGN.md).
+"""`G1Motion`: the reference motion type every module exchanges.
 
 Root pose in the world frame (z up, x forward, metres, quaternions wxyz) and 29 joint angles in
 `G1_JOINTS` order. Velocities are derived, never stored separately from the poses they come from.

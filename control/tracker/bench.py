@@ -52,8 +52,11 @@ class TrackerBenchConfig:
 
 
 def benchmark_clips(split: str = "held-out", random_clips: int | None = None,
-                    motions: Path | None = None) -> list[Clip]:  # fmt: skip
-    """The clips a benchmark run scores: a split of the project's clips, or a user directory."""
+                    motions: Path | None = None, g1_moves: Path | None = None
+                    ) -> list[Clip]:  # fmt: skip
+    """The clips a benchmark run scores: a split of the project's clips, or a user directory.
+
+    `g1_moves`: the G1 Moves directory (None: `G1MovesSet.locate`'s default)."""
     if split not in SPLITS:
         raise UserError(f"--split {split!r}: use 'held-out' or 'validation'")
     if motions is not None:
@@ -67,8 +70,8 @@ def benchmark_clips(split: str = "held-out", random_clips: int | None = None,
             raise UserError(f"no .npz clips in {motions}")
         return clips
     if split == "validation":
-        return validation_clips(30 if random_clips is None else random_clips)
-    return held_out_clips(45 if random_clips is None else random_clips)
+        return validation_clips(30 if random_clips is None else random_clips, g1_moves)
+    return held_out_clips(45 if random_clips is None else random_clips, g1_moves)
 
 
 @dataclass

@@ -97,8 +97,8 @@ class RewardConfig:
     w_body_pos: float = 0.5
     w_action_rate: float = 0.01
     # The residual's size, sum of tanh(a)^2: zero output is the baseline, so the policy
-    # should only move off it where that pays (session 3: at 8 M samples without this
-    # term its held-out joint RMSE was 0.073 rad against the baseline's 0.051).
+    # should only move off it where that pays (without this term, at 8 M samples, its
+    # held-out joint RMSE was 0.073 rad against the baseline's 0.051).
     w_action_size: float = 0.05
     w_joint_limit: float = 2.0
     fall_height_err: float = 0.25  # m: anchor height error that ends an episode
@@ -278,7 +278,7 @@ class TrackingEnvs:
     # ------------------------------------------------------------------ episodes
     def sample_clips(self, n: int) -> np.ndarray:
         """Clips by learning-progress sampling: clips the policy sometimes fails come back more
-        often. Weighting by the failure rate alone (session 2) fed most episodes to clips that
+        often. Weighting by the failure rate alone feeds most episodes to clips that
         fail every time (dance windows at 20+ rad/s) and training stalled at half the
         episodes falling; fail * (1 - fail) favours the clips that are being learned."""
         f = self.clip_fail

@@ -3,7 +3,7 @@
 A compact PPO: clipped surrogate, GAE, KL-adaptive learning rate, value bootstrapping on
 timeouts, asymmetric observations (the critic sees the noise-free observation). A tracking-
 reward curriculum sharpens the arm and waist kernels once balance is learned, then the leg
-kernel and the arms further (FACTS.md: loose kernels first, sharp ones after). Checkpoints
+kernel and the arms further (loose kernels first, sharp ones after). Checkpoints
 (safetensors weights + JSON state) and a JSONL log are written at least every
 `checkpoint_minutes`; training resumes from them.
 """
@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from control.checkpoint_io import load_state, restore_rng, rng_state, save_state
+from control.graceful import StopOnSignal
 from control.tracker.clips import training_clips
 from control.tracker.envs import Randomization, RewardConfig, TrackingEnvs
-from control.graceful import StopOnSignal
 from control.tracker.policy import ActorCritic, PolicyConfig, load_checkpoint, save_checkpoint
 
 
@@ -56,12 +57,8 @@ class TrainConfig:
     lr_min: float = 1e-5
     lr_max: float = 1e-3
     # The KL-adaptive step size aims at this KL per update, against samples. In the fourth
-    # stage the policy left its stance slowly (left knee offset 0.074 -> 0.067 rad over 3.3 M
-    # samples) with the step size at its floor, so the target is raised there. From 51 M the
-    # policy stopped improving; annealing from there (KL target 0.03 -> 0.004 and std cap 0.05
-    # -> 0.03 over 51-52 M, session 7) did not help either: over 58.6 M samples, four snapshots
-    # fell on 1-2 of the 51 held-out clips (51.0 M: 1), randomized 2-3 (51.0 M: 1), with joint
-    # RMSE 0.028-0.029 (0.028). The shipped policy stops at 51.0 M.
+    # reward stage the policy leaves its stance slowly with the step size at its floor, so the
+    # target is raised there (docs/experiments/2026-12-17-tracker-training.md).
     kl_target: tuple[tuple[int, float], ...] = ((39_500_000, 0.01), (40_500_000, 0.03))
     entropy: float = 0.002
     value_coef: float = 1.0
@@ -70,8 +67,8 @@ class TrainConfig:
     threads: int = 2
     n_random_clips: int = 200
     # Tracking kernels narrow geometrically from loose to sharp: balance first, precision
-    # after (FACTS.md). A switch in one step (session 2) halved the reward and the policy did
-    # not recover its balance. At 14.5 M samples the policy's joint RMSE was still twice the
+    # after. A switch in one step halves the reward and the policy does not recover its
+    # balance. At 14.5 M samples the policy's joint RMSE was still twice the
     # baseline's (legs 0.063 vs 0.034 rad, a third of it a constant offset; arms 0.034 vs
     # 0.017), so a second stage narrows the leg kernel, which it leans on for balance, and
     # the arm kernel further. At 26.9 M the leg kernel was still flat around the policy's error
@@ -112,8 +109,10 @@ def policy_to_train(checkpoint: Path, **changes) -> PolicyConfig:
 class Trainer:
     def __init__(self, config: TrainConfig, out: Path, clips=None,
                  randomization: Randomization | None = None, log=print,
-                 envs: TrackingEnvs | None = None):  # fmt: skip
+                 envs: TrackingEnvs | None = None, data: dict | None = None):  # fmt: skip
+        """`data`: what the clips came from (e.g. the G1 Moves summary), kept in checkpoints."""
         self.cfg = config
+        self.data = data or {}
         self.out = Path(out)
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.log = log
@@ -154,8 +153,9 @@ class Trainer:
         model, meta = load_checkpoint(self.checkpoint_path)
         self.model.load_state_dict(model.state_dict())
         if self.state_path.is_file():
-            st = torch.load(self.state_path, weights_only=True)
+            st = load_state(self.state_path)
             self.opt.load_state_dict(st["optimizer"])
+            restore_rng(st.get("rng", {}), self.envs.rng)
             fail = st["clip_fail"].numpy()
             if fail.shape == self.envs.clip_fail.shape:  # the clip set may have grown
                 self.envs.clip_fail[:] = fail
@@ -178,13 +178,14 @@ class Trainer:
             "lr": self.lr,
             "train_config": {k: v for k, v in asdict(self.cfg).items() if k != "policy"},
             "clips": len(self.envs.bank.names),
+            "data": self.data,
             "clip_sources": "random gestures, built-in library, G1 Moves upper bodies "
                             "(CC BY 4.0, converted), user clips",
         }
         save_checkpoint(self.model, self.checkpoint_path, extra)
-        torch.save({"optimizer": self.opt.state_dict(),
-                    "clip_fail": torch.from_numpy(self.envs.clip_fail.copy())},
-                   self.state_path)  # fmt: skip
+        save_state({"optimizer": self.opt.state_dict(),
+                    "clip_fail": torch.from_numpy(self.envs.clip_fail.copy()),
+                    "rng": rng_state(self.envs.rng)}, self.state_path)  # fmt: skip
         self._last_ckpt = time.time()
 
     # ------------------------------------------------------------------ training

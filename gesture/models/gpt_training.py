@@ -313,6 +313,7 @@ def _save_optimizer(opt: torch.optim.Optimizer, path: Path) -> None:
     for i, st in opt.state_dict()["state"].items():
         for k, v in st.items():
             tensors[f"{i}.{k}"] = v if torch.is_tensor(v) else torch.tensor(float(v))
+    tensors["rng.torch"] = torch.get_rng_state()  # a resumed run draws what it would have drawn
     save_tensors(tensors, path, {"kind": "adamw state"})
     path.with_suffix(".json").unlink(missing_ok=True)  # the moments need no readable twin
 
@@ -321,6 +322,9 @@ def _load_optimizer(opt: torch.optim.Optimizer, path: Path) -> None:
     tensors, _ = load_tensors(path, GPTError, "optimizer state", "delete it to start afresh")
     sd = opt.state_dict()
     state: dict[int, dict] = {}
+    rng = tensors.pop("rng.torch", None)
+    if rng is not None:
+        torch.set_rng_state(rng)
     for key, v in tensors.items():
         i, k = key.split(".", 1)
         state.setdefault(int(i), {})[k] = v

@@ -31,7 +31,7 @@ values are only comparable between checkpoints trained against the same RVQ-VAE.
   again with other random draws from its own words, prominence and expressiveness
   (gesture.corpus.bootstrap.recompose_take) - what a perfect model of the corpus process scores, so
   the floor under `fgd`. On the 60-minute corpus's test split it is 0.657 against a random
-  baseline of 1.28 (session 7's tokenizer): even a perfect model misses 0.5 x the baseline.
+  baseline of 1.28 (the shipped tokenizer): even a perfect model misses 0.5 x the baseline.
 - Diversity: windows of `DIVERSITY_WINDOW` token steps (2.56 s) are summarized by their mean
   latent; diversity is the mean L2 distance over all pairs of windows of the split.
 - Per-joint RMSE (the paper's Table 1): joint angles of generated vs ground-truth motion, frame
@@ -52,7 +52,7 @@ import torch
 
 from control.joints import G1_JOINTS
 from gesture.audio_features import FEATURE_SLICES, FPS
-from gesture.corpus.dataset import arm_speed
+from gesture.corpus import Resources, arm_speed, recompose_take
 from gesture.models.rvq import DOWNSAMPLE, PARTS, MotionTokenizer, motion_features
 
 BEAT_SIGMA = 0.1  # s
@@ -218,7 +218,7 @@ def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0) -> dict:
 
 def evaluate_over_seeds(gen, corpus, split: str = "test", seeds: tuple[int, ...] = (0,)) -> dict:
     """`evaluate_generator` with each sampling seed, averaged (RMSEs pooled over the runs);
-    `fgd_per_seed` shows the spread, which one seed hides (session 6: 24 to 32)."""
+    `fgd_per_seed` shows the spread, which one seed hides."""
     runs = [evaluate_generator(gen, corpus, split, s) for s in seeds]
     if len(runs) == 1:
         return runs[0]
@@ -241,8 +241,6 @@ def fgd_resampled_ground_truth(tok: MotionTokenizer, corpus, split: str = "test"
                                draws: int = 2) -> float:  # fmt: skip
     """Mean per-take FGD of re-composed bootstrap takes against the recorded ones (the floor
     of `fgd`; see the module docstring). Raises BootstrapError for other corpora."""
-    from gesture.corpus.bootstrap import Resources, recompose_take
-
     resources = Resources.load(speech=False)
     per_take = []
     for take_id in corpus.take_ids(split):

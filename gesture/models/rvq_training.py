@@ -1,8 +1,7 @@
 """Training and evaluation of the RVQ-VAE motion tokenizer.
 
 Data: any G1Motion clips — the built-in gesture library, the real G1 Moves motions (CC BY 4.0,
-read from ../shared/data/g1-moves or a path you give), a g1talk corpus directory, retargeted
-BVH. Random windows of `window` frames; per-part feature normalizer fitted on the training
+bundled, or a directory you give), a g1talk corpus directory, retargeted BVH. Random windows of `window` frames; per-part feature normalizer fitted on the training
 data. Held out for the benchmark: every fifth G1 Moves file (the same split as the tracker).
 Checkpoint (safetensors + JSON with config, data hash, step) and a JSONL log at least every
 `checkpoint_minutes`; resumes from them.
@@ -20,8 +19,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from control.checkpoint_io import load_state, restore_rng, rng_state, save_state
 from control.graceful import StopOnSignal
 from control.motion import REFERENCE_FPS, G1Motion
+from control.motion.g1_moves import G1MovesSet
 from gesture.models.rvq import PARTS, MotionTokenizer, Normalizer, RVQConfig, RVQError, joint_columns
 from gesture.models.rvq import motion_features, reconstruction_losses
 
@@ -48,14 +49,9 @@ class RVQTrainConfig:
     pose_jitter: float = 0.05
 
 
-def motion_sources(g1_moves: Path | None, held_out: bool) -> list[G1Motion]:
+def motion_sources(moves: G1MovesSet, held_out: bool) -> list[G1Motion]:
     """G1 Moves clips of one split (every fifth file by sorted name is held out)."""
-    from control.motion.csv_io import load_csv
-
-    if g1_moves is None or not g1_moves.is_dir():
-        return []
-    files = sorted(g1_moves.glob("*/*.csv"))
-    return [load_csv(f).resample(REFERENCE_FPS) for i, f in enumerate(files)
+    return [moves.load(i).resample(REFERENCE_FPS) for i in range(len(moves))
             if (i % 5 == 2) == held_out]  # fmt: skip
 
 
@@ -172,7 +168,9 @@ def train_rvq(motions: list[G1Motion], out: Path, cfg: RVQTrainConfig = RVQTrain
         model = MotionTokenizer(model_cfg, fit_normalizer(motions, cfg.mirror))
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-4)
     if state_path.is_file() and step:
-        opt.load_state_dict(torch.load(state_path, weights_only=True)["optimizer"])
+        state = load_state(state_path)
+        opt.load_state_dict(state["optimizer"])
+        restore_rng(state.get("rng", {}))  # the sampler re-seeds itself from the step
     sampler = WindowSampler(motions, cfg.window, model.normalizer, cfg.seed + step, weights,
                             cfg.mirror, cfg.speeds, cfg.pose_jitter)
     dhash = data_hash(motions)
@@ -240,7 +238,7 @@ def _check_resume(out: Path, meta: dict, cfg: RVQTrainConfig, model_cfg: RVQConf
 def _save(model, opt, out, state_path, step, cfg, dhash, sources) -> None:
     model.save(out, {"step": step, "train_config": asdict(cfg), "data_hash": dhash,
                      "data": sources})  # fmt: skip
-    torch.save({"optimizer": opt.state_dict()}, state_path)
+    save_state({"optimizer": opt.state_dict(), "rng": rng_state()}, state_path)
 
 
 def perplexity(codes: torch.Tensor, n: int) -> float:
