@@ -14,31 +14,34 @@ import numpy as np
 import pytest
 from bvh_fixtures import gesture_clip, lafan_spec, seg_spec, write_motion
 
-from agent.speech.tts import write_wav
+from agent.cli.data import SeededPiperSpeaker
+from agent.speech import write_wav
 from control.joints import ARM_JOINTS
 from gesture.audio_features import FEATURE_DIM
-from gesture.corpus.bootstrap import (
+from gesture.corpus import (
     MIN_SENTENCES,
+    SPLITS,
     BootstrapConfig,
+    BootstrapError,
     Composer,
+    Corpus,
+    CorpusError,
     Resources,
+    WindowSpec,
+    assign_splits,
     bootstrap,
+    corpus_stats,
+    find_pairs,
     generate_take,
     load_sentences,
     match_cues,
     plan_takes,
-)
-from gesture.corpus.dataset import (
-    SPLITS,
-    Corpus,
-    CorpusError,
-    WindowSpec,
-    assign_splits,
-    corpus_stats,
+    prepare,
+    read_textgrid,
+    recompose_take,
     start_corpus,
     stroke_peaks,
 )
-from gesture.corpus.from_mocap import find_pairs, prepare, read_textgrid
 
 TINY_SENTENCES = (
     "Hello there, thank you so much for coming.",
@@ -52,7 +55,7 @@ TINY_SENTENCES = (
 
 @pytest.fixture(scope="module")
 def resources():
-    return Resources.load()
+    return Resources.load(SeededPiperSpeaker())
 
 
 @pytest.fixture(scope="module")
@@ -288,6 +291,15 @@ def test_bootstrap_resumes_and_is_deterministic(tiny, resources, tmp_path):
                   window=WindowSpec(64, 32), sentences=sentences, resources=resources)
 
 
+def test_bootstrap_needs_speech_passed_in(tmp_path):
+    # gesture.corpus synthesizes no speech itself: without a speaker nothing is started.
+    with pytest.raises(BootstrapError, match="speaker"):
+        bootstrap(tmp_path / "c", minutes=0.1, workers=1)
+    with pytest.raises(BootstrapError, match="speaker"):
+        bootstrap(tmp_path / "c", minutes=0.1, workers=2)
+    assert not (tmp_path / "c").exists()
+
+
 def test_stats_and_plot_command(tiny, tmp_path):
     from typer.testing import CliRunner
 
@@ -440,8 +452,6 @@ def test_windows_and_corpus_errors(tmp_path):
 
 
 def test_recompose_gives_the_take_back_for_draw_0_and_another_motion_otherwise(tiny, resources):
-    from gesture.corpus.bootstrap import recompose_take
-
     out, _, _ = tiny
     corpus = Corpus(out)
     info = max(corpus.takes(), key=lambda i: len(i.events))

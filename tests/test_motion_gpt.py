@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from control.tracker.clips import random_gesture
 from gesture.audio_features import FEATURE_DIM, FEATURE_SLICES, FeatureNormalizer
-from gesture.corpus.dataset import Corpus, TakeRecord, WindowSpec, finish_corpus, start_corpus, write_take
+from gesture.corpus import Corpus, TakeRecord, WindowSpec, finish_corpus, start_corpus, write_take
 from gesture.models.metrics import (
     audio_onsets,
     beat_consistency,
@@ -345,6 +345,7 @@ def test_cli_gesture_from_audio_and_bench(tmp_path, generator, tok):
                               "--gpt", str(gpt), "--rvq", str(rvq)])  # fmt: skip
     assert res.exit_code == 0, res.output
     from control.motion import G1Motion
+
     assert G1Motion.load(out).num_frames == 76  # 1.5 s at 50 fps, one row per frame
     _tiny_corpus(tmp_path / "c")
     res = runner.invoke(app, ["bench", "gpt", "--data", str(tmp_path / "c"), "--gpt", str(gpt),

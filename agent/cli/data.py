@@ -1,4 +1,9 @@
-"""Commands of the data concern: build corpora (bootstrap, prepare) and inspect them (stats)."""
+"""Commands of the data concern: build corpora (bootstrap, prepare) and inspect them (stats).
+
+The corpora themselves are gesture.corpus's; these commands parse flags, call it and print.
+`SeededPiperSpeaker` is the speech `data bootstrap` hands to gesture.corpus.bootstrap: the
+piper voice of agent.speech with its noise seeded per take, as gesture.corpus.TakeSpeaker asks.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 import typer
 from rich import box
 from rich.console import Console
@@ -30,8 +34,90 @@ class DataCommandError(UserError):
     """A bad flag or path given to a data command."""
 
 
+class SeededPiperSpeaker:
+    """A gesture.corpus.TakeSpeaker on piper: a voice whose noise is seeded per take.
+
+    piper's VITS model draws noise from RandomNormalLike nodes. Each take gets a fresh ONNX
+    session whose random nodes carry seeds derived from the take's seed, so a seed gives the
+    same audio, word timings and stress on every run; the take's sentences are spoken in order
+    through agent.speech's TTS (word timings from piper's alignments), one TTS per speaking rate.
+    """
+
+    _RANDOM_OPS = ("RandomNormalLike", "RandomNormal", "RandomUniformLike", "RandomUniform")
+
+    def __init__(self, voice: str | Path | None = None):
+        import onnx
+        from piper.config import PiperConfig
+        from piper.patch_voice_with_alignment import add_alignment_output
+
+        from agent.speech import TTSError, resolve_voice_path
+
+        self.path = resolve_voice_path(voice)
+        self.name = self.path.name
+        try:
+            self._model = onnx.load(str(self.path))
+        except Exception as exc:  # onnx raises DecodeError and friends for a foreign file
+            raise TTSError(f"cannot load piper voice {self.path}: {exc}") from None
+        try:
+            add_alignment_output(self._model)
+        except ValueError:
+            pass  # the file is patched already
+        self._random = [n for n in self._model.graph.node if n.op_type in self._RANDOM_OPS]
+        config = json.loads(Path(f"{self.path}.json").read_text(encoding="utf-8"))
+        self._config = PiperConfig.from_dict(config)
+        self._tts: dict[float, object] = {}
+
+    def voice_for(self, seed: int) -> _SeededTakeVoice:
+        """The voice of one take: a PiperVoice whose noise is a function of `seed`."""
+        return _SeededTakeVoice(self, self._piper_voice(seed))
+
+    def _piper_voice(self, seed: int):
+        """A PiperVoice whose noise is a function of `seed` (one ONNX session per call)."""
+        import onnx
+        import onnxruntime
+        from piper import PiperVoice
+
+        for k, node in enumerate(self._random):
+            keep = [a for a in node.attribute if a.name != "seed"]
+            del node.attribute[:]
+            node.attribute.extend(keep)
+            # ONNX keeps the seed as a float32: stay below 2**24 so it is exact.
+            node.attribute.append(onnx.helper.make_attribute("seed", float((seed + 7919 * k) % 2**24)))
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = 1  # one core per worker; the pool uses the others
+        options.inter_op_num_threads = 1
+        session = onnxruntime.InferenceSession(
+            self._model.SerializeToString(), sess_options=options,
+            providers=["CPUExecutionProvider"],
+        )  # fmt: skip
+        return PiperVoice(config=self._config, session=session)
+
+    def tts(self, length_scale: float, voice):
+        """agent.speech.TTS at a speaking rate, speaking with the PiperVoice `voice`."""
+        from agent.speech import TTS
+
+        if length_scale not in self._tts:
+            self._tts[length_scale] = TTS(self.path, alignments=True, length_scale=length_scale)
+        tts = self._tts[length_scale]
+        tts.voice = voice
+        return tts
+
+
+class _SeededTakeVoice:
+    """gesture.corpus.SentenceVoice: one take's seeded PiperVoice, sentence after sentence."""
+
+    def __init__(self, speaker: SeededPiperSpeaker, voice):
+        self._speaker = speaker
+        self._voice = voice
+        self.sample_rate = int(voice.config.sample_rate)
+
+    def speak(self, text: str, length_scale: float):
+        """An agent.speech.Utterance: float32 audio and Words with stress."""
+        return self._speaker.tts(length_scale, self._voice).synthesize(text)
+
+
 def _window(window: int, hop: int):
-    from gesture.corpus.dataset import WindowSpec
+    from gesture.corpus import WindowSpec
 
     return WindowSpec(window, hop)
 
@@ -57,7 +143,7 @@ def bootstrap(
     sentences: Path | None = typer.Option(None, "--sentences", help="Other sentence file."),
 ) -> None:
     """Generate the project's own speech + G1 gesture corpus (piper speech, built-in gestures)."""
-    from gesture.corpus.bootstrap import bootstrap as run
+    from gesture.corpus import bootstrap as run
 
     t0 = time.perf_counter()
     with Progress(TextColumn("[bold]bootstrap"), BarColumn(),
@@ -71,7 +157,8 @@ def bootstrap(
             bar.update(task, completed=p.done_s / 60.0,
                        info=f"{p.take_id} ({how}), {p.made} made, {p.skipped} resumed")  # fmt: skip
 
-        result = run(out, minutes, seed, workers=workers, take_seconds=_take_range(take_seconds),
+        result = run(out, minutes, seed, speaker=SeededPiperSpeaker, workers=workers,
+                     take_seconds=_take_range(take_seconds),
                      window=_window(window, hop), voice=voice, library=library,
                      sentences=sentences, progress=progress)  # fmt: skip
     wall = time.perf_counter() - t0
@@ -92,9 +179,9 @@ def prepare(
     hop: int = typer.Option(64, help="Frames between window starts."),
 ) -> None:
     """Retarget paired mocap + speech (ZEGGS/BEAT layout) into a training corpus."""
-    from gesture.library.model import refuse_inside_source_tree
-    from gesture.corpus.from_mocap import PrepareError, find_pairs
-    from gesture.corpus.from_mocap import prepare as run
+    from gesture.corpus import PrepareError, find_pairs
+    from gesture.corpus import prepare as run
+    from gesture.library import refuse_inside_source_tree
 
     found, lonely = find_pairs(pairs)
     if not found:  # say so before any progress bar appears
@@ -145,7 +232,7 @@ def stats(
     as_json: bool = typer.Option(False, "--json", help="Also print the numbers as one JSON line."),
 ) -> None:
     """Minutes, takes, gestures per minute and beat alignment of a corpus; --plot a window."""
-    from gesture.corpus.dataset import BEAT_SIGMA, ON_BEAT, Corpus, CorpusError, corpus_stats
+    from gesture.corpus import BEAT_SIGMA, ON_BEAT, Corpus, CorpusError, corpus_stats, plot_window
 
     c = Corpus(corpus)
     if plot is not None and not plot.parent.expanduser().resolve().is_dir():
@@ -198,93 +285,6 @@ def stats(
     if as_json:
         print(json.dumps({"corpus": str(c.root), "kind": c.kind, "data_hash": c.data_hash,
                           "splits": rows}))  # fmt: skip
-
-
-def plot_window(corpus, out: Path, take_id: str | None = None, start: float | None = None) -> Path:
-    """One training window: audio envelope, word prominence and gestures, arm joint curves."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from control.joints import JOINT_INDEX
-    from gesture.audio_features import FEATURE_SLICES
-    from gesture.corpus.dataset import arm_speed, stroke_peaks
-
-    if not out.parent.expanduser().resolve().is_dir():
-        raise DataCommandError(f"--plot {out}: folder {out.parent} does not exist")
-    ids = corpus.take_ids("test") or corpus.take_ids()
-    take_id = take_id or ids[0]
-    take = corpus.take(take_id)
-    fps, n = corpus.fps, take.motion.num_frames
-    length = min(corpus.window.length, n)
-    info = take.info
-    if start is None:
-        # The window with the most gestures (or accents) in it shows the most.
-        marks = [e["time"] for e in info.events] or info.accents
-        best, start_f = -1, 0
-        for s in range(0, max(1, n - length + 1), max(1, length // 4)):
-            count = sum(s / fps <= t < (s + length) / fps for t in marks)
-            if count > best:
-                best, start_f = count, s
-    else:
-        start_f = int(round(start * fps))
-        if not 0 <= start_f <= n - 2:
-            raise DataCommandError(f"--start {start}: take {take_id} is {info.duration:.1f} s long")
-    stop = min(n, start_f + length)
-    t = np.arange(start_f, stop) / fps
-    t0, t1 = t[0], t[-1]
-    fig, axes = plt.subplots(3, 1, figsize=(11, 7.5), sharex=True, constrained_layout=True)
-    # Audio: loudness and onset strength.
-    rms = take.audio[start_f:stop, FEATURE_SLICES["rms_db"]][:, 0]
-    onset = take.audio[start_f:stop, FEATURE_SLICES["onset_strength"]][:, 0]
-    ax = axes[0]
-    ax.plot(t, rms, color="tab:blue", label="loudness (dB)")
-    ax.set_ylabel("dB")
-    ax2 = ax.twinx()
-    ax2.fill_between(t, onset, color="tab:gray", alpha=0.3, label="onset strength")
-    ax2.set_yticks([])
-    ax.set_title(f"{take_id} ({info.split}), {t0:.2f}-{t1:.2f} s")
-    ax.legend(loc="upper left", fontsize=8)
-    # Words: prominence at their peak times; accents; gestures as spans.
-    ax = axes[1]
-    for w in info.words:
-        if t0 <= w.get("peak_time", w["start"]) <= t1 and "score" in w:
-            colour = "tab:red" if w.get("prominent") else "tab:gray"
-            ax.vlines(w["peak_time"], 0, w["score"], color=colour, lw=2)
-            ax.text(w["peak_time"], w["score"] + 0.03, w["text"], rotation=60, fontsize=7,
-                    ha="left", va="bottom")  # fmt: skip
-    for a in info.accents:
-        if t0 <= a <= t1:
-            ax.axvline(a, color="tab:red", alpha=0.25, lw=0.8)
-    for e in info.events:
-        if e.get("kind") == "semantic" and e["end"] >= t0 and e["start"] <= t1:
-            ax.axvspan(max(e["start"], t0), min(e["end"], t1), color="tab:green", alpha=0.15)
-            ax.text(max(e["start"], t0), 1.35, e["label"], fontsize=8, color="darkgreen")
-    ax.set_ylim(0, 1.5)
-    ax.set_ylabel("prominence")
-    # Arms: shoulder pitch and elbow of both arms, with the arm speed and its peaks.
-    ax = axes[2]
-    q = take.motion.joint_pos[start_f:stop]
-    for name, style in (("left_shoulder_pitch", "-"), ("left_elbow", "-"),
-                        ("right_shoulder_pitch", "--"), ("right_elbow", "--"),
-                        ("left_shoulder_roll", ":"), ("right_shoulder_roll", ":")):  # fmt: skip
-        ax.plot(t, q[:, JOINT_INDEX[name]], style, lw=1.2, label=name)
-    ax.set_ylabel("rad")
-    ax.set_xlabel("time (s)")
-    ax.legend(loc="upper left", fontsize=7, ncol=3)
-    ax3 = ax.twinx()
-    speed = arm_speed(take.motion.joint_pos, fps)[start_f:stop]
-    ax3.plot(t, speed, color="black", alpha=0.35, lw=1, label="arm speed")
-    peaks = [p for p in stroke_peaks(take.motion.joint_pos, fps) if t0 <= p <= t1]
-    ax3.plot(peaks, np.interp(peaks, t, speed), "v", color="black", alpha=0.6, ms=5)
-    ax3.set_ylabel("arm speed (rad/s)")
-    for a in info.accents:
-        if t0 <= a <= t1:
-            ax.axvline(a, color="tab:red", alpha=0.25, lw=0.8)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
 
 
 def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:

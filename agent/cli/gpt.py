@@ -19,7 +19,7 @@ console = Console(stderr=True)
 
 
 def _corpus(data: Path):
-    from gesture.corpus.dataset import Corpus
+    from gesture.corpus import Corpus
 
     corpus = Corpus(data)
     if not corpus.compatible_features:
@@ -115,7 +115,7 @@ def _record(path: Path, motion, wav: Path, feats) -> None:
     """The generated reference on the robot model, with the audio and its onsets as events."""
     import mujoco
 
-    from agent.media.rrd_writer import Recorder
+    from agent.media import Recorder
     from control.robot import load_model
     from gesture.audio_features import SAMPLE_RATE, load_wav
 

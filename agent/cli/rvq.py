@@ -39,7 +39,7 @@ def load_motions(paths: list[Path]) -> list:
 
 def corpus_motions(data: Path, split: str) -> list:
     """The takes of a g1talk corpus directory (see gesture.corpus.dataset) as G1Motion clips."""
-    from gesture.corpus.dataset import Corpus
+    from gesture.corpus import Corpus
 
     if not (data / "manifest.json").is_file():
         raise UserError(f"{data} is not a g1talk corpus (no manifest.json); "
@@ -48,8 +48,9 @@ def corpus_motions(data: Path, split: str) -> list:
 
 
 def _library_motions() -> list:
-    from gesture.library.model import load_library
+    from gesture.library import load_library
     from control.motion import REFERENCE_FPS
+
     return [e.motion.resample(REFERENCE_FPS) for e in load_library()]
 
 
@@ -57,7 +58,9 @@ def train_rvq_cmd(
     out: Path = typer.Option(Path("runs/rvq/rvq.safetensors"), "-o", "--out"),
     data: Path | None = typer.Option(None, help="g1talk corpus directory (training split)."),
     motions: list[Path] = typer.Option([], "--motions", help="More .npz/.csv clips or dirs."),
-    g1_moves: Path | None = typer.Option(None, help="G1 Moves dir (default: ../shared, if there)."),
+    g1_moves: Path | None = typer.Option(None, "--g1-moves", envvar="G1TALK_G1_MOVES",
+                                         help="G1 Moves directory (default: the bundled copy)."),
+    no_g1_moves: bool = typer.Option(False, "--no-g1-moves", help="Train without G1 Moves."),
     library: bool = typer.Option(True, help="Include the built-in gesture library clips."),
     steps: int = typer.Option(6000, help="Optimizer steps (12000 gave no better held-out error)."),
     batch: int = typer.Option(32),
@@ -80,7 +83,7 @@ def train_rvq_cmd(
     """Train the RVQ-VAE (resumable; checkpoint, log and loss plot next to OUT)."""
     import torch
 
-    from control.tracker.clips import g1_moves_dir
+    from control.motion.g1_moves import G1MovesSet
     from gesture.models.rvq import RVQConfig
     from gesture.models.rvq_training import RVQTrainConfig, motion_sources, share_weights, train_rvq
 
@@ -100,11 +103,12 @@ def train_rvq_cmd(
     if data is not None:
         scripted += corpus_motions(data, "train")
         sources.append(f"corpus {data}")
-    root = g1_moves or g1_moves_dir()
-    moves = motion_sources(root, held_out=False) if root else []
-    if moves:
-        real += moves
-        sources.append("G1 Moves (CC BY 4.0, converted; every fifth file held out)")
+    if not no_g1_moves:
+        moves = G1MovesSet.locate(g1_moves)
+        real += motion_sources(moves, held_out=False)
+        summary = moves.summary()
+        sources.append(f"G1 Moves (CC BY 4.0, converted; every fifth file held out; "
+                       f"{summary['clips']} files, sha256 {summary['sha256']})")
     if library:
         scripted += _library_motions()
         sources.append("built-in gesture library")
@@ -191,12 +195,14 @@ def bench_rvq(
     data: Path | None = typer.Option(None, help="Corpus directory (its test split)."),
     motions: list[Path] = typer.Option([], "--motions", help="Clips or dirs to evaluate."),
     rvq: Path | None = typer.Option(None, help="Tokenizer checkpoint (default: shipped)."),
-    g1_moves: Path | None = typer.Option(None, help="G1 Moves dir for the default split."),
+    g1_moves: Path | None = typer.Option(None, "--g1-moves", envvar="G1TALK_G1_MOVES",
+                                         help="G1 Moves directory for the default split "
+                                         "(default: the bundled copy)."),
 ) -> None:
     """Held-out reconstruction error, code usage and speed of the tokenizer."""
     import torch
 
-    from control.tracker.clips import g1_moves_dir
+    from control.motion.g1_moves import G1MovesSet
     from gesture.models.rvq import MotionTokenizer
     from gesture.models.rvq_training import evaluate, motion_sources
 
@@ -207,13 +213,13 @@ def bench_rvq(
     elif data is not None:
         clips = corpus_motions(data, "test")
     else:
-        root = g1_moves or g1_moves_dir()
-        clips = motion_sources(root, held_out=True) if root else []
-        if not clips:
-            raise UserError("no held-out data: pass --data CORPUS or --motions FILES")
+        moves = G1MovesSet.locate(g1_moves)
+        clips = motion_sources(moves, held_out=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         metrics = evaluate(model, clips)
+    if not motions and data is None:
+        metrics["g1_moves"] = moves.summary()
     metrics["checkpoint_step"] = meta.get("step")
     print_metrics(console, metrics, json_out, skip=("rmse_per_joint", "rmse_per_clip"))
 

@@ -65,8 +65,8 @@ import numpy as np
 
 from control.errors import UserError
 from control.joints import G1_JOINTS, NUM_JOINTS
-from gesture.audio_features import FEATURE_DIM, FEATURE_LAYOUT, FeatureNormalizer
 from control.motion import REFERENCE_FPS, G1Motion
+from gesture.audio_features import FEATURE_DIM, FEATURE_LAYOUT, FeatureNormalizer
 
 FORMAT = "g1talk-corpus"
 VERSION = 1

@@ -214,7 +214,7 @@ class PrepareConfig:
 def prepare_pair(pair: Pair, split: str, config: PrepareConfig, root: Path | None = None) -> TakeRecord:
     """Retarget, featurize and align one pair into a TakeRecord."""
     from gesture.audio_features import extract, load_wav, word_prominence
-    from gesture.mocap.retarget import RetargetConfig, retarget_bvh
+    from gesture.mocap import RetargetConfig, retarget_bvh
 
     result = retarget_bvh(pair.bvh, RetargetConfig(preset=config.preset,
                                                    upper_body=config.upper_body))  # fmt: skip
@@ -277,9 +277,9 @@ def prepare_pair(pair: Pair, split: str, config: PrepareConfig, root: Path | Non
 
 def _init_worker(upper_body: bool) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from gesture.mocap.retarget import prepare as build_models
+    from gesture.mocap import warm_up_ik
 
-    build_models(upper_body)  # once per worker, not once per take
+    warm_up_ik(upper_body)  # once per worker, not once per take
 
 
 def _job(pair: Pair, split: str, config: PrepareConfig, root: str,
@@ -328,7 +328,7 @@ def prepare(
     progress: Callable[[PrepareProgress], None] | None = None,
 ) -> PrepareResult:
     """Prepare (or resume) a corpus from the pairs under `pairs`; see the module docstring."""
-    from gesture.library.model import refuse_inside_source_tree
+    from gesture.library import refuse_inside_source_tree
 
     t_start = time.perf_counter()
     window = window or WindowSpec()
