@@ -7,7 +7,7 @@ import warnings
 from typer.testing import CliRunner
 
 from agent.cli.main import app
-from agent.media.rrd_reader import read_recording
+from agent.media import read_recording
 
 
 def test_chat_through_stdin_answers_saves_and_quits(tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import sys
 from pathlib import Path
 
@@ -10,21 +11,23 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from agent import video
-from agent.media.rrd_writer import Recorder
-from agent.media.render import (
+from agent.media import (
     DialogueUnavailable,
+    Recorder,
     RenderError,
     RenderOptions,
     render_dialogue,
     render_file,
     render_motion,
     render_recording,
+    replay_to_recording,
     sheet_layout,
     timeline_from_recording,
 )
+from agent.media import video  # the module: its backend probe is patched below
 from control.joints import JOINT_INDEX
-from control.rollout import make_controller, rollout
+from control.controllers import make_controller
+from control.rollout import rollout
 from control.sim import G1Sim
 from control.motion.keyframes import BUNDLED_MOTION
 from control.motion import G1Motion
@@ -32,6 +35,8 @@ from control.motion import G1Motion
 RATE = 22050
 SPEECH_START = 0.2  # s: the audio starts after the motion does, as in a turn
 SPEECH_S = 0.9
+
+
 def short_motion(seconds: float = 1.0) -> G1Motion:
     m = G1Motion.load(BUNDLED_MOTION)
     return m.slice(int(1.0 * m.fps), int((1.0 + seconds) * m.fps) + 1)
@@ -104,8 +109,6 @@ def test_contact_sheet_has_the_grid_size(say_recording, tmp_path):
 
 
 def test_replay_recording_renders(tmp_path):
-    from agent.media.motion_replay import replay_to_recording
-
     rrd = tmp_path / "replay.rrd"
     replay_to_recording(short_motion(0.5), rrd)
     result = render_recording(
@@ -144,11 +147,11 @@ def test_ghost_parts_hide_where_the_robot_matches():
 
 
 def run_cli(monkeypatch, capsys, *args: str) -> tuple[int, str]:
-    from agent import cli
+    from agent.cli.main import main
 
     monkeypatch.setattr(sys, "argv", ["g1talk", *args])
     with pytest.raises(SystemExit) as exc:
-        cli.main()
+        main()
     return exc.value.code, capsys.readouterr().err
 
 
@@ -191,14 +194,27 @@ def test_unreadable_inputs_and_bad_outputs_exit_2(monkeypatch, capsys, tmp_path)
     assert not list(tmp_path.glob("*.part.*"))
 
 
-def test_dialogue_needs_the_agent_runner(monkeypatch, tmp_path):
+def test_dialogue_is_run_by_the_runner_the_caller_passes(say_recording, tmp_path):
     dialogue = tmp_path / "show.yaml"
     dialogue.write_text("- robot: Hello there.\n")
-    monkeypatch.setitem(sys.modules, "agent.app.session", None)  # as if the agent were not installed
+    calls = []
+
+    def run(dialogue_path: Path, rrd_path: Path) -> None:
+        calls.append((dialogue_path, rrd_path))
+        shutil.copyfile(say_recording, rrd_path)  # what the agent would have recorded
+
+    out = tmp_path / "show.png"
+    opts = RenderOptions(width=64, height=48, frames=2, columns=2)
+    result = render_file(dialogue, out, opts, run_dialogue=run)
+    assert calls == [(dialogue, tmp_path / "show.rrd")]  # the recording lands beside the output
+    assert result.kind == "sheet" and result.ghost and out.is_file()
+    assert Image.open(out).size == (result.width, result.height)
+    # Without a runner a dialogue cannot be rendered; a missing file is reported before running.
     with pytest.raises(DialogueUnavailable, match="g1talk run"):
         render_dialogue(dialogue, tmp_path / "show.mp4")
     with pytest.raises(RenderError, match="not found"):
-        render_dialogue(tmp_path / "nope.yaml", tmp_path / "show.mp4")
+        render_dialogue(tmp_path / "nope.yaml", tmp_path / "show.mp4", run_dialogue=run)
+    assert len(calls) == 1
 
 
 def test_simplified_meshes_keep_their_shape():

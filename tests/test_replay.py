@@ -4,8 +4,7 @@ import sys
 import numpy as np
 import pytest
 
-from agent.media.rrd_reader import read_recording
-from agent.media.motion_replay import replay_to_recording
+from agent.media import read_recording, replay_to_recording
 from control.joints import G1_JOINTS
 from control.motion.keyframes import demo_wave
 

@@ -6,12 +6,10 @@ import sys
 from typer.testing import CliRunner
 
 from agent.cli.main import app
-from agent.media.rrd_reader import read_recording
+from agent.media import probe_mp4, read_recording, sheet_layout
 
 
 def test_say_writes_a_recording_and_a_video_with_sound(tmp_path):
-    from agent.media.video import probe_mp4
-
     out, video = tmp_path / "hi.rrd", tmp_path / "hi.mp4"
     result = CliRunner().invoke(app, ["say", "Hi, I am G1.", "-o", str(out), "--video",
                                       str(video), "--controller", "baseline"])  # fmt: skip
@@ -35,13 +33,15 @@ def test_say_with_a_bad_out_is_one_line_exit_2(tmp_path):
 def test_render_runs_a_dialogue_file_through_the_agent(tmp_path):
     from PIL import Image
 
-    from agent.media.render import RenderOptions, render_file
-
     show = tmp_path / "show.yaml"
     show.write_text("- robot: Hello there.\n")
     out = tmp_path / "show.png"
-    result = render_file(show, out, RenderOptions(frames=2, columns=2, width=160, height=120))
-    assert result.kind == "sheet" and (tmp_path / "show.rrd").is_file()
-    assert Image.open(out).size == (result.width, result.height)
+    args = ["render", str(show), "-o", str(out), "--frames", "2", "--columns", "2",
+            "--width", "160", "--height", "120"]  # fmt: skip
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, (result.output, result.exception)
+    assert (tmp_path / "show.rrd").is_file()  # the agent recorded the dialogue beside the sheet
+    layout = sheet_layout(2, 160, 120, 2)
+    assert Image.open(out).size == (layout.width, layout.height)
     words = [w for _, _, w in read_recording(tmp_path / "show.rrd", "speech").texts("/speech")]
     assert words == ["Hello", "there"]

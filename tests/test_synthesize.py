@@ -7,7 +7,7 @@ from control.clearance import self_contact
 from control.joints import home_pose
 from gesture import retrieval as R
 from gesture.fusion import FusionConfig, LatentFuser, place, plan_stroke, stroke_lag
-from gesture.library.model import load_library
+from gesture.library import load_library
 from gesture.models.rvq import MotionTokenizer
 from gesture.synthesize import (
     GestureSynthesizer,
@@ -39,7 +39,7 @@ def synth(library, tokenizer, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def speech():
-    from agent.speech.tts import get_tts
+    from agent.speech import get_tts
 
     text = "Hello there, I am glad you came. This idea is really big. Stop right there!"
     return list(get_tts().stream(text))
@@ -133,7 +133,7 @@ def test_streamed_turn_is_continuous_within_limits_and_speed(synth, speech):
 
 
 def test_synthesize_one_shot_matches_audio_length(synth, speech):
-    from agent.speech.tts import assemble
+    from agent.speech import assemble
 
     utt = assemble(speech, speech[0].sample_rate)
     motion, events = synthesize(utt.text, utt.audio, utt.words, utt.sample_rate, synthesizer=synth)

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent import tts as T
+import agent.speech as T
+from agent.speech import word_timing
 from control.errors import UserError
 
 
@@ -97,9 +98,9 @@ def test_sentences_and_phrases() -> None:
 
 def test_fused_and_split_words_match_by_phoneme_counts() -> None:
     # words: "of"(2) "the"(2) "weather"(4); groups: "ofthe"(5) "weather"(4)
-    assert T.match_words_to_groups([2, 2, 4], [5, 4]) == [(0, 2, 0, 1), (2, 3, 1, 2)]
+    assert word_timing.match_words_to_groups([2, 2, 4], [5, 4]) == [(0, 2, 0, 1), (2, 3, 1, 2)]
     # one word said as two groups
-    assert T.match_words_to_groups([3, 6], [3, 3, 3]) == [(0, 1, 0, 1), (1, 2, 1, 3)]
+    assert word_timing.match_words_to_groups([3, 6], [3, 3, 3]) == [(0, 1, 0, 1), (1, 2, 1, 3)]
 
 
 # ----------------------------------------------------------------------------- synthesis
@@ -180,13 +181,12 @@ def test_fallback_timings_without_alignments(voice: T.TTS) -> None:
     sr = chunk.sample_rate
     audio = chunk.audio_float_array
     words = T.text_words(phrase)
-    span = T.voiced_span(audio, sr)
-    aligned = T.words_from_segments(
-        words, T._aligned_segments(chunk.phoneme_alignments, sr), voice._count_phonemes, span, True
-    )
-    fallback = T.words_from_segments(
-        words, T._fallback_segments(chunk.phonemes, audio, sr), voice._count_phonemes, span, False
-    )
+    span = word_timing.voiced_span(audio, sr)
+    aligned_segs = word_timing.aligned_segments(chunk.phoneme_alignments, sr)
+    fallback_segs = word_timing.fallback_segments(chunk.phonemes, audio, sr)
+    count = voice._count_phonemes
+    aligned = word_timing.words_from_segments(words, aligned_segs, count, span, True)
+    fallback = word_timing.words_from_segments(words, fallback_segs, count, span, False)
     assert [w.text for w in fallback] == words
     assert T.timings_monotonic(fallback, len(audio) / sr)
     assert not any(w.aligned for w in fallback)
@@ -212,7 +212,7 @@ def test_speak_and_features_commands(voice: T.TTS, tmp_path: Path) -> None:
     import typer
     from typer.testing import CliRunner
 
-    from agent.cli.output import speech
+    from agent.cli import speech
 
     app, bench, train = typer.Typer(), typer.Typer(), typer.Typer()
     speech.register(app, bench, train)
@@ -237,7 +237,7 @@ def test_speak_and_features_commands(voice: T.TTS, tmp_path: Path) -> None:
 def test_playback_without_device_reports_once(monkeypatch: pytest.MonkeyPatch) -> None:
     import sys
 
-    from agent import playback
+    from agent.speech import audio_out as playback
 
     # A missing PortAudio library shows up as a failing import: detected, not raised.
     monkeypatch.setitem(sys.modules, "sounddevice", None)

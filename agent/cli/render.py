@@ -1,4 +1,8 @@
-"""Commands of the rendering concern: `g1talk render` and `g1talk bench render`."""
+"""Commands of the rendering concern: `g1talk render` and `g1talk bench render`.
+
+agent.media renders; a dialogue input is run by the agent (agent.app.session.run_dialogue),
+which this command hands to agent.media as the dialogue runner.
+"""
 
 from __future__ import annotations
 
@@ -10,9 +14,24 @@ import typer
 from rich.console import Console
 
 from agent.cli.output import print_metrics
-from agent.media.render import CAMERAS, RenderOptions
+from agent.media import (
+    CAMERAS,
+    RenderOptions,
+    measure_av_offset,
+    render_file,
+    render_recording,
+    select_backend,
+    write_sync_turn,
+)
 
 console = Console(stderr=True)
+
+
+def run_dialogue(dialogue_path: Path, rrd_path: Path) -> None:
+    """Run a dialogue file into a recording with the agent (imported only when one is rendered)."""
+    from agent.app.session import run_dialogue as run_with_agent
+
+    run_with_agent(dialogue_path, rrd_path)
 
 
 def render(
@@ -50,8 +69,6 @@ def render(
     shadows: bool = typer.Option(False, "--shadows", help="Cast shadows (about 3x slower)."),
 ) -> None:
     """Render a motion, a recording or a dialogue to an MP4 with sound or a contact-sheet PNG."""
-    from agent.media.render import render_file
-
     out = out if out is not None else input_path.with_suffix(".mp4")
     opts = RenderOptions(
         width=width,
@@ -67,7 +84,7 @@ def render(
         shadows=shadows,
     )
     with console.status(f"rendering {input_path.name} -> {out.name}"):
-        result = render_file(input_path, out, opts)
+        result = render_file(input_path, out, opts, run_dialogue=run_dialogue)
     for note in result.notes:
         console.print(f"[yellow]note:[/] {note}")
     what = (
@@ -95,8 +112,6 @@ def bench_render(
     The turn's right arm strikes at known times while a click sounds; both are found again in
     the decoded MP4 (motion peak between frames, audio onset), and their offset is reported.
     """
-    from agent.media.render import measure_av_offset, render_recording, write_sync_turn
-    from agent.media.video import select_backend
 
     backend = select_backend()
     with tempfile.TemporaryDirectory(prefix="g1talk-bench-render-") as tmp:

@@ -1,34 +1,14 @@
 """Commands of the semantic-retrieval concern: `retrieve` and `bench retrieval`.
 
-`g1talk bench retrieval --cases FILE.jsonl [--library DIR] [--llm off|on] [--model PATH] --json`
-runs every case `{"text", "label"}` (label: a library label or NONE) through
-`GestureRetriever.analyze` as one turn and prints one JSON object as its last stdout line:
-
-    n                      cases in the file
-    top1                   over the cases with a label: the fraction whose chosen gesture (the
-                           highest-scoring gesture the retriever returns for the text; none if it
-                           returns none) is that label. A NONE answer to a labelled case is a miss.
-    top5                   over the cases with a label: the fraction whose label is among the
-                           first 5 labels of the ranking (`rank`: every label by its best score
-                           over the clauses, threshold and LLM ignored).
-    none_precision         of the cases the retriever answered with no gesture, the fraction
-                           labelled NONE (null when it never answered none).
-    none_recall            of the cases labelled NONE, the fraction answered with no gesture.
-    accuracy               over all cases: the answer (label or NONE) equals the case's label.
-    distinct_labels_ratio  distinct labels among the retriever's chosen gestures / distinct
-                           labels among the cases' labels (NONE left out of both): 1.0 is as
-                           varied as the set; a retriever stuck on HAND WAVE gets 1/40.
-    max_label_share        the largest share of all chosen gestures that one label takes.
-    ms_per_case            mean wall time of one case's `analyze` call (choice and ranking come
-                           from the same pass) in ms, after the embedder and the library index
-                           are loaded and one warm-up case; the LLM stage's time is included.
-    n_labelled, n_none     cases with a label / labelled NONE.
-    threshold, llm, labels the similarity threshold used, whether the LLM stage ran, library labels.
-    calibrated_threshold   the threshold with the best accuracy on this file (LLM off only),
-    cv_*                   and 5-fold cross-validated metrics of thresholds calibrated that way
-                           (each fold's threshold fitted on the other four; single best clause).
-
 `g1talk retrieve "text"` prints each clause's shortlist and the turn's choices as tables.
+
+`g1talk bench retrieval --cases FILE.jsonl [--library DIR] [--llm off|on] [--model PATH] --json`
+runs every case `{"text", "label"}` (label: a library label or NONE) through the retriever as
+one turn and prints one JSON object as its last stdout line; the protocol and every metric are
+defined in `gesture.retrieval.bench`.
+
+These commands parse flags, build the retriever and print; with `--llm on` and no `--model`
+the LLM stage gets the agent's default GGUF (`agent.app.llm.default_model_path`).
 """
 
 from __future__ import annotations
@@ -63,14 +43,18 @@ def _llm_flag(value: str) -> bool:
 def _retriever(library, llm: str, model: Path | None, threshold: float | None,
                shortlist: int | None = None):  # fmt: skip
     """A retriever over `library` (a directory, None for the built-in, or a loaded library)."""
-    from gesture.library.model import GestureLibrary, load_library
-    from gesture.retrieval.retriever import GestureRetriever, RetrievalConfig
+    from gesture.library import GestureLibrary, load_library
+    from gesture.retrieval import GestureRetriever, RetrievalConfig
 
     use_llm = _llm_flag(llm)
     if model is not None and not use_llm:
         raise RetrievalCommandError("--model is the GGUF of the LLM stage: add --llm on")
     if threshold is not None and not -1.0 <= threshold <= 3.0:
         raise RetrievalCommandError(f"--threshold {threshold}: expected a similarity in [-1, 3]")
+    if use_llm and model is None:
+        from agent.app.llm import default_model_path
+
+        model = default_model_path()
     changes: dict = {"llm": use_llm, "llm_model": model}
     if threshold is not None:
         changes["threshold"] = threshold
@@ -137,30 +121,19 @@ def bench_retrieval(
     show_misses: bool = typer.Option(False, "--misses", help="List the cases answered wrong."),
 ):  # fmt: skip
     """Top-1/top-5 retrieval, NONE precision, label variety and speed on a labelled set."""
-    from gesture.library.model import load_library
-    from gesture.retrieval.retriever import (
-        calibrate_threshold,
-        case_metrics,
-        cross_validated,
-        load_cases,
-        run_cases,
-    )
+    from gesture.library import load_library
+    from gesture.retrieval import bench_metrics, load_cases, misses, run_cases
 
     lib = load_library(library)
     rows = load_cases(cases, lib.labels)  # a bad file fails before the models load
     r = _retriever(lib, llm, model, threshold)
     with console.status(f"retrieving {len(rows)} cases"):
         outcomes = run_cases(r, rows)
-    metrics = case_metrics(outcomes)
-    metrics.update(threshold=r.config.threshold, llm=r.chooser is not None, labels=len(r.labels))
-    if r.chooser is None:
-        metrics["calibrated_threshold"] = calibrate_threshold(outcomes)
-        metrics.update(cross_validated(outcomes))
+    metrics = bench_metrics(r, outcomes)
     if show_misses:
-        for o in outcomes:
-            if o.predicted != o.case.label:
-                console.print(f"line {o.case.line}: {o.case.text!r}: {o.case.label} -> "
-                              f"{o.predicted} (ranked {', '.join(o.ranked[:3])})")  # fmt: skip
+        for o in misses(outcomes):
+            console.print(f"line {o.case.line}: {o.case.text!r}: {o.case.label} -> "
+                          f"{o.predicted} (ranked {', '.join(o.ranked[:3])})")  # fmt: skip
     print_metrics(console, metrics, json_out)
 
 

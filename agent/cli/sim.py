@@ -11,10 +11,12 @@ from rich.console import Console
 from agent.cli.output import print_metrics
 from control.joints import G1_JOINTS, GainSet
 from control.robot import RobotConfig
-from control.rollout import CONTROLLERS, ControllerError, make_controller, rollout
+from control.controllers import CONTROLLERS, ControllerError, make_controller
+from control.rollout import rollout
 from control.sim import G1Sim, SimConfig
 from control.motion.keyframes import BUNDLED_MOTION
 from control.motion import G1Motion
+
 console = Console(stderr=True)
 
 
@@ -36,7 +38,7 @@ def replay(
     robot_xml: Path | None = typer.Option(None, "--robot-xml", help="Other G1 MuJoCo XML."),
 ) -> None:
     """Run a motion through the headless sim and record reference vs simulated robot."""
-    from agent.media.motion_replay import ReplayOptions, replay_to_recording
+    from agent.media import ReplayOptions, replay_to_recording
 
     m = G1Motion.load(motion)
     problems = m.validate()

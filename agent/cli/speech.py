@@ -13,6 +13,15 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from agent.speech import (
+    TTS,
+    Player,
+    Word,
+    assemble,
+    normalize_text,
+    text_words,
+    timings_monotonic,
+)
 from control.errors import UserError
 
 console = Console(stderr=True)
@@ -37,8 +46,6 @@ def words_json_path(wav: Path) -> Path:
 
 
 def _load_words(path: Path) -> list:
-    from agent.speech.tts import Word
-
     try:
         rows = json.loads(path.read_text())
         words = [
@@ -90,9 +97,6 @@ def speak(
     mute: bool = typer.Option(False, "--mute", help="Do not play the audio."),
 ) -> None:
     """Say TEXT with piper: play it, write OUT.wav and OUT.words.json, show word timings."""
-    from agent.speech.audio_out import Player
-    from agent.speech.tts import TTS, assemble
-
     if out is not None:
         _check_out(out, "-o")
     with console.status("loading voice"):
@@ -212,8 +216,6 @@ def bench_tts(
     repeats: int = typer.Option(3, help="Runs of the latency sentence (median is reported)."),
 ) -> None:
     """Speed and timing sanity of TTS over the 20 shipped sentences (voice loaded and warm)."""
-    from agent.speech.tts import TTS, assemble, normalize_text, text_words, timings_monotonic
-
     sentences = bench_sentences()
     latency_text = next(
         (s for s in sentences if len(text_words(normalize_text(s))) == FIRST_AUDIO_WORDS), None

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +23,8 @@ def train_tracker(
     samples: float = typer.Option(20e6, help="Total environment samples to train for."),
     envs: int = typer.Option(256, help="Parallel environments."),
     random_clips: int = typer.Option(200, help="Procedural random gestures to train on."),
-    g1_moves: Path | None = typer.Option(None, help="G1 Moves directory (default: ../shared)."),
+    g1_moves: Path | None = typer.Option(None, "--g1-moves", envvar="G1TALK_G1_MOVES",
+                                         help="G1 Moves directory (default: the bundled copy)."),
     clips: list[Path] = typer.Option([], "--clips", help="Extra dirs of G1Motion .npz clips."),
     threads: int = typer.Option(2, help="Threads for physics and PPO."),
     symmetric: bool | None = typer.Option(None, "--symmetric/--no-symmetric",
@@ -39,17 +39,18 @@ def train_tracker(
     """Train the MotionTracker with PPO (background-friendly: checkpoints every 5 minutes)."""
     from control.tracker.clips import training_clips
     from control.tracker.trainer import TrainConfig, Trainer, policy_to_train
+    from control.motion.g1_moves import G1MovesSet
     from gesture.library import load_library
 
     policy = policy_to_train(out, symmetric=symmetric, arm_alpha_max=arm_alpha)
     cfg = TrainConfig(num_envs=envs, total_samples=int(samples), n_random_clips=random_clips,
                       threads=threads, policy=policy)  # fmt: skip
     library = {entry.name: entry.motion for entry in load_library()}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        clip_set = training_clips(random_clips, g1_moves, tuple(clips), library)
+    clip_set = training_clips(random_clips, g1_moves, tuple(clips), library)
+    data = {"g1_moves": G1MovesSet.locate(g1_moves).summary(), "library_clips": len(library),
+            "user_dirs": [str(d) for d in clips]}  # fmt: skip
     console.print(f"training on {len(clip_set)} clips the motors can execute -> {out}")
-    trainer = Trainer(cfg, out, clips=clip_set, log=console.print)
+    trainer = Trainer(cfg, out, clips=clip_set, log=console.print, data=data)
     with Progress(TextColumn("[bold]PPO"), BarColumn(), TextColumn("{task.completed:.2f}/"
                   "{task.total:.1f} M samples"), TextColumn("{task.fields[info]}"),
                   TimeRemainingColumn(), console=console) as bar:  # fmt: skip
@@ -130,6 +131,8 @@ def bench_tracker(
     per_clip: Path | None = typer.Option(None, "--per-clip",
                                          help="Also write each clip's results (JSON) here."),
     seed: int = typer.Option(0, help="Seed of the randomized physics and the pushes."),
+    g1_moves: Path | None = typer.Option(None, "--g1-moves", envvar="G1TALK_G1_MOVES",
+                                         help="G1 Moves directory (default: the bundled copy)."),
 ) -> None:
     """Policy vs baseline on held-out clips: nominal, randomized physics, and a 40 N push.
 
@@ -138,11 +141,10 @@ def bench_tracker(
     between snapshots without looking at the held-out clips: --split validation --policy-only.
     """
     # Heavy imports (torch, mujoco) wait for the command that needs them: --help stays fast.
+    from control.motion.g1_moves import G1MovesSet
     from control.tracker.bench import TrackerBenchConfig, benchmark_clips, run_tracker_bench
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        clips = benchmark_clips(split, random_clips, motions)
+    clips = benchmark_clips(split, random_clips, motions, g1_moves)
     config = TrackerBenchConfig(checkpoint=checkpoint, workers=workers, seed=seed,
                                 policy_only=policy_only, all_clips=all_clips)  # fmt: skip
     with Progress(console=console) as bar:
@@ -150,6 +152,8 @@ def bench_tracker(
         result = run_tracker_bench(clips, config, report=console.print,
                                    advance=lambda total: bar.update(task, total=total, advance=1))
     metrics = result.metrics
+    if motions is None:
+        metrics["g1_moves"] = G1MovesSet.locate(g1_moves).summary()
     if per_clip is not None:
         per_clip.write_text(json.dumps(result.per_clip, indent=1) + "\n")
     if not json_out:

@@ -1,4 +1,9 @@
-"""Replay a reference motion through the simulated G1 into a rerun recording."""
+"""Replay a reference motion through the simulated G1 into a rerun `.rrd` recording.
+
+`replay_to_recording` tracks a G1Motion in the sim with a named controller (optionally pushed)
+and writes the reference (as the ghost) and the simulated robot frame by frame, plus events for
+the replay, a fall and an unstable simulation. It returns the rollout's result.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +12,12 @@ from pathlib import Path
 
 from agent.media.rrd_writer import Recorder
 from control.robot import RobotConfig
-from control.rollout import Push, RolloutResult, make_controller, rollout
+from control.controllers import make_controller
+from control.rollout import Push, RolloutResult, rollout
 from control.sim import G1Sim, SimConfig
 from control.motion import G1Motion
+
+
 @dataclass(frozen=True)
 class ReplayOptions:
     controller: str = "baseline"
@@ -37,6 +45,7 @@ def replay_to_recording(motion: G1Motion, out: Path, options: ReplayOptions = Re
         if result.fell:
             rec.log_event(result.fall_time, "the robot fell", level="WARN", kind="fall")
         if result.unstable:
-            rec.log_event(float(result.times[-1]) if len(result.times) else 0.0,
-                          "simulation became unstable and stopped", level="ERROR", kind="sim")  # fmt: skip
+            t_end = float(result.times[-1]) if len(result.times) else 0.0
+            rec.log_event(t_end, "simulation became unstable and stopped", level="ERROR",
+                          kind="sim")  # fmt: skip
     return result

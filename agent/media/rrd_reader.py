@@ -1,7 +1,9 @@
-"""Read a g1talk `.rrd` recording back: entities, time span, scalar series, text and audio.
+"""Read back a g1talk `.rrd` recording (as agent.media.rrd_writer writes it) into memory.
 
-Used by the tests (to check what was written), by `g1talk render` (to turn a recording into a
-video) and by anyone reviewing a session without the viewer.
+`read_recording` gives the entities, time span, scalar series, texts, transforms and audio of a
+recording, optionally of the entities under one prefix only. Used by the tests (to check what
+was written), by `g1talk render` (to turn a recording into a video) and by anyone reviewing a
+recording without the viewer. An unreadable or missing file raises RecordingError.
 """
 
 from __future__ import annotations
@@ -115,7 +117,7 @@ def read_recording(path: str | Path, entity_filter: str | None = None) -> Record
         except RuntimeError as exc:
             if "footer" not in str(exc):
                 raise
-            # No footer: a copy taken while the session was still writing (chat's /save).
+            # No footer: a copy taken while the recording was still being written (chat's /save).
             # Rerun reads such files; so do we, by scanning the whole file.
             chunks = list(reader.stream().to_chunks())
     except Exception as exc:

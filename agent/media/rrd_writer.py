@@ -1,4 +1,6 @@
-"""Rerun `.rrd` recordings of a g1talk session: the real G1 meshes, joints, audio, words, events.
+"""Write rerun `.rrd` recordings of a g1talk session: the G1 meshes, joints, audio, words, events.
+
+`Recorder` writes one file (read back by agent.media.rrd_reader, rendered by agent.media.render).
 
 Entity layout (one "time" timeline in seconds):
     world/robot/<body>            Transform3D per frame (simulated robot)

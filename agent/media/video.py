@@ -7,7 +7,7 @@ context exists. `mujoco.Renderer` fixes its backend when mujoco is imported, whi
 long before it renders, so `OffscreenRenderer` drives `MjrContext` with the chosen context itself.
 No backend: `RenderBackendError` (a UserError) naming the apt packages to install.
 
-Look and speed, chosen by measurement on this 2-core machine (Mesa llvmpipe, 640x480, CPU time
+Look and speed, chosen by measurement on a 2-core CPU machine (Mesa llvmpipe, 640x480, CPU time
 per frame, which other jobs on the machine do not skew the way wall time is skewed):
 - MuJoCo's offscreen buffer defaults to 4x multisampling; on llvmpipe that alone costs 150-300 ms
   a frame. Without it: 78 ms with the full meshes. Multisampling is off (`Look.samples`).

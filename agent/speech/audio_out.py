@@ -1,7 +1,7 @@
 """Play speech through the sound card when there is one; stay silent (and say so once) if not.
 
 `sounddevice` needs the PortAudio library; without it the import itself raises OSError, and
-machines without a sound card (servers, CI, this one) have no output device. Both cases are
+machines without a sound card (servers, CI) have no output device. Both cases are
 detected once per process, reported once through `report` (stderr by default) and turn
 playback into a no-op: speaking never crashes for lack of speakers.
 
