@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from bvh_fixtures import gesture_clip, lafan_spec, seg_spec, write_motion
 
-from agent.cli.data import SeededPiperSpeaker
+from agent.speech.seeded_voice import SeededPiperSpeaker
 from agent.speech import write_wav
 from control.joints import ARM_JOINTS
 from gesture.audio_features import FEATURE_DIM
@@ -36,7 +36,7 @@ from gesture.corpus import (
     load_sentences,
     match_cues,
     plan_takes,
-    prepare,
+    prepare_corpus,
     read_textgrid,
     recompose_take,
     start_corpus,
@@ -398,7 +398,7 @@ def test_prepared_pairs_are_aligned_and_split_by_take(tmp_path):
     assert [p.take_id for p in found] == ["take_a", "take_b", "take_c"]
     assert [p.name for p in lonely] == ["lonely.wav"]
     out = tmp_path / "prepared"
-    result = prepare(pairs, out, workers=1, window=WindowSpec(50, 25))
+    result = prepare_corpus(pairs, out, workers=1, window=WindowSpec(50, 25))
     assert result.failed == {} and result.made == 3
     corpus = Corpus(out)
     assert corpus.verify() == []
@@ -414,12 +414,12 @@ def test_prepared_pairs_are_aligned_and_split_by_take(tmp_path):
         assert take.motion.validate() == []
     assert corpus.take("take_b").info.accent_source == "contour"
     # Resume: nothing to do the second time.
-    again = prepare(pairs, out, workers=1, window=WindowSpec(50, 25))
+    again = prepare_corpus(pairs, out, workers=1, window=WindowSpec(50, 25))
     assert again.made == 0 and again.skipped == 3
     # A new pair in the directory would move takes between splits: refused.
     _pair(pairs, "take_d", seg_spec(), 1.0, 1.0, 3)
     with pytest.raises(CorpusError, match="other settings"):
-        prepare(pairs, out, workers=1, window=WindowSpec(50, 25))
+        prepare_corpus(pairs, out, workers=1, window=WindowSpec(50, 25))
 
 
 def test_split_assignment_by_take_has_no_leakage():

@@ -24,6 +24,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from agent.speech.seeded_voice import SeededPiperSpeaker
 from control.errors import UserError
 
 console = Console(stderr=True)
@@ -32,88 +33,6 @@ data_app = typer.Typer(help="Paired speech-motion corpora for training.", no_arg
 
 class DataCommandError(UserError):
     """A bad flag or path given to a data command."""
-
-
-class SeededPiperSpeaker:
-    """A gesture.corpus.TakeSpeaker on piper: a voice whose noise is seeded per take.
-
-    piper's VITS model draws noise from RandomNormalLike nodes. Each take gets a fresh ONNX
-    session whose random nodes carry seeds derived from the take's seed, so a seed gives the
-    same audio, word timings and stress on every run; the take's sentences are spoken in order
-    through agent.speech's TTS (word timings from piper's alignments), one TTS per speaking rate.
-    """
-
-    _RANDOM_OPS = ("RandomNormalLike", "RandomNormal", "RandomUniformLike", "RandomUniform")
-
-    def __init__(self, voice: str | Path | None = None):
-        import onnx
-        from piper.config import PiperConfig
-        from piper.patch_voice_with_alignment import add_alignment_output
-
-        from agent.speech import TTSError, resolve_voice_path
-
-        self.path = resolve_voice_path(voice)
-        self.name = self.path.name
-        try:
-            self._model = onnx.load(str(self.path))
-        except Exception as exc:  # onnx raises DecodeError and friends for a foreign file
-            raise TTSError(f"cannot load piper voice {self.path}: {exc}") from None
-        try:
-            add_alignment_output(self._model)
-        except ValueError:
-            pass  # the file is patched already
-        self._random = [n for n in self._model.graph.node if n.op_type in self._RANDOM_OPS]
-        config = json.loads(Path(f"{self.path}.json").read_text(encoding="utf-8"))
-        self._config = PiperConfig.from_dict(config)
-        self._tts: dict[float, object] = {}
-
-    def voice_for(self, seed: int) -> _SeededTakeVoice:
-        """The voice of one take: a PiperVoice whose noise is a function of `seed`."""
-        return _SeededTakeVoice(self, self._piper_voice(seed))
-
-    def _piper_voice(self, seed: int):
-        """A PiperVoice whose noise is a function of `seed` (one ONNX session per call)."""
-        import onnx
-        import onnxruntime
-        from piper import PiperVoice
-
-        for k, node in enumerate(self._random):
-            keep = [a for a in node.attribute if a.name != "seed"]
-            del node.attribute[:]
-            node.attribute.extend(keep)
-            # ONNX keeps the seed as a float32: stay below 2**24 so it is exact.
-            node.attribute.append(onnx.helper.make_attribute("seed", float((seed + 7919 * k) % 2**24)))
-        options = onnxruntime.SessionOptions()
-        options.intra_op_num_threads = 1  # one core per worker; the pool uses the others
-        options.inter_op_num_threads = 1
-        session = onnxruntime.InferenceSession(
-            self._model.SerializeToString(), sess_options=options,
-            providers=["CPUExecutionProvider"],
-        )  # fmt: skip
-        return PiperVoice(config=self._config, session=session)
-
-    def tts(self, length_scale: float, voice):
-        """agent.speech.TTS at a speaking rate, speaking with the PiperVoice `voice`."""
-        from agent.speech import TTS
-
-        if length_scale not in self._tts:
-            self._tts[length_scale] = TTS(self.path, alignments=True, length_scale=length_scale)
-        tts = self._tts[length_scale]
-        tts.voice = voice
-        return tts
-
-
-class _SeededTakeVoice:
-    """gesture.corpus.SentenceVoice: one take's seeded PiperVoice, sentence after sentence."""
-
-    def __init__(self, speaker: SeededPiperSpeaker, voice):
-        self._speaker = speaker
-        self._voice = voice
-        self.sample_rate = int(voice.config.sample_rate)
-
-    def speak(self, text: str, length_scale: float):
-        """An agent.speech.Utterance: float32 audio and Words with stress."""
-        return self._speaker.tts(length_scale, self._voice).synthesize(text)
 
 
 def _window(window: int, hop: int):
@@ -143,7 +62,7 @@ def bootstrap(
     sentences: Path | None = typer.Option(None, "--sentences", help="Other sentence file."),
 ) -> None:
     """Generate the project's own speech + G1 gesture corpus (piper speech, built-in gestures)."""
-    from gesture.corpus import bootstrap as run
+    from gesture.corpus import bootstrap as run_bootstrap
 
     t0 = time.perf_counter()
     with Progress(TextColumn("[bold]bootstrap"), BarColumn(),
@@ -157,10 +76,10 @@ def bootstrap(
             bar.update(task, completed=p.done_s / 60.0,
                        info=f"{p.take_id} ({how}), {p.made} made, {p.skipped} resumed")  # fmt: skip
 
-        result = run(out, minutes, seed, speaker=SeededPiperSpeaker, workers=workers,
-                     take_seconds=_take_range(take_seconds),
-                     window=_window(window, hop), voice=voice, library=library,
-                     sentences=sentences, progress=progress)  # fmt: skip
+        result = run_bootstrap(out, minutes, seed, speaker=SeededPiperSpeaker, workers=workers,
+                               take_seconds=_take_range(take_seconds),
+                               window=_window(window, hop), voice=voice, library=library,
+                               sentences=sentences, progress=progress)  # fmt: skip
     wall = time.perf_counter() - t0
     console.print(f"{len(result.take_ids)} takes, {result.minutes:.1f} min "
                   f"({result.made} made, {result.skipped} already there) in {wall / 60:.1f} min "
@@ -180,7 +99,7 @@ def prepare(
 ) -> None:
     """Retarget paired mocap + speech (ZEGGS/BEAT layout) into a training corpus."""
     from gesture.corpus import PrepareError, find_pairs
-    from gesture.corpus import prepare as run
+    from gesture.corpus import prepare_corpus
     from gesture.library import refuse_inside_source_tree
 
     found, lonely = find_pairs(pairs)
@@ -197,8 +116,9 @@ def prepare(
             info = f"[red]{p.take_id} failed[/]" if p.error else p.take_id
             bar.update(task, completed=p.done, info=f"{info}, {p.skipped} resumed")
 
-        result = run(pairs, out, upper_body=upper_body, preset=preset, workers=workers,
-                     window=_window(window, hop), seed=seed, progress=progress)  # fmt: skip
+        result = prepare_corpus(pairs, out, upper_body=upper_body, preset=preset,
+                                workers=workers, window=_window(window, hop), seed=seed,
+                                progress=progress)  # fmt: skip
     if result.unpaired:
         console.print(f"[yellow]{len(result.unpaired)} .bvh/.wav files without a partner were "
                       f"left out, e.g. {result.unpaired[0]}[/]")  # fmt: skip

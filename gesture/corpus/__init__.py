@@ -42,7 +42,7 @@ from gesture.corpus.from_mocap import (
     PrepareProgress,
     PrepareResult,
     find_pairs,
-    prepare,
+    prepare_corpus,
     read_textgrid,
 )
 from gesture.corpus.plan import BootstrapConfig, TakePlan, plan_takes
@@ -109,7 +109,7 @@ __all__ = [
     "match_cues",
     "plan_takes",
     "plot_window",
-    "prepare",
+    "prepare_corpus",
     "read_textgrid",
     "recompose_take",
     "start_corpus",

@@ -316,7 +316,7 @@ class PrepareResult:
     splits: dict = field(default_factory=dict)
 
 
-def prepare(
+def prepare_corpus(
     pairs: str | Path,
     out: str | Path,
     *,
