@@ -149,10 +149,11 @@ def stats(
     take: str | None = typer.Option(None, "--take", help="Take to plot (default: a test take)."),
     start: float | None = typer.Option(None, "--start", help="Window start (s) to plot."),
     verify: bool = typer.Option(False, "--verify", help="Check every file against its sha256."),
-    as_json: bool = typer.Option(False, "--json", help="Also print the numbers as one JSON line."),
+    as_json: bool = typer.Option(False, "--json", help="Only the JSON line (the table and notes "
+                                 "are left out); the JSON is always the last stdout line."),
 ) -> None:
     """Minutes, takes, gestures per minute and beat alignment of a corpus; --plot a window."""
-    from gesture.corpus import BEAT_SIGMA, ON_BEAT, Corpus, CorpusError, corpus_stats, plot_window
+    from gesture.corpus import Corpus, CorpusError, corpus_stats, plot_window
 
     c = Corpus(corpus)
     if plot is not None and not plot.parent.expanduser().resolve().is_dir():
@@ -189,8 +190,19 @@ def stats(
             _fmt(d["median_offset_ms"], "+.0f"),
             "-" if d["beats_on_accent"] is None else f"{100 * d['beats_on_accent']:.0f}%",
         )  # fmt: skip
-    out = Console()
-    Console(width=max(out.width, 110)).print(table)  # wider than a default pipe's 80
+    if not as_json:
+        _print_stats_table(table)
+    if plot is not None:
+        path = plot_window(c, plot, take, start)
+        console.print(f"plot -> {path}")
+    print(json.dumps({"corpus": str(c.root), "kind": c.kind, "data_hash": c.data_hash,
+                      "splits": rows}))  # fmt: skip
+
+
+def _print_stats_table(table: Table) -> None:
+    from gesture.corpus import BEAT_SIGMA, ON_BEAT
+
+    Console(stderr=True, width=max(console.width, 110)).print(table)  # wider than a pipe's 80
     console.print(
         "per minute: gest = gesture events (beat strokes + semantic gestures, bootstrap only), "
         "beat, sem(antic), strk = arm-speed peaks (any corpus); labels: distinct semantic "
@@ -199,12 +211,6 @@ def stats(
         f"(mean exp(-d²/2σ²), σ = {BEAT_SIGMA:g} s), offs = median peak - accent; beat hit: "
         "the same hit share for the accents the beat strokes were placed on."
     )
-    if plot is not None:
-        path = plot_window(c, plot, take, start)
-        console.print(f"plot -> {path}")
-    if as_json:
-        print(json.dumps({"corpus": str(c.root), "kind": c.kind, "data_hash": c.data_hash,
-                          "splits": rows}))  # fmt: skip
 
 
 def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:

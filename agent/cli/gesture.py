@@ -67,7 +67,7 @@ def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
         library: Path | None = typer.Option(None, "--library", help=_LIBRARY_HELP),
         beats: bool = typer.Option(True, "--beats/--no-beats",
                                    help="Motion-GPT beat gestures under the semantic ones."),
-        seed: int = typer.Option(0, "--seed"),
+        seed: int = typer.Option(0, "--seed", help="Seeds the Motion-GPT beats."),
     ) -> None:
         """Speak TEXT, synthesize its gestures and record the kinematic motion (.rrd)."""
         import torch
@@ -105,12 +105,12 @@ def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
 
     @bench.command("sync")
     def bench_sync(
-        turns: int = typer.Option(30, "--turns"),
+        turns: int = typer.Option(30, "--turns", help="Turns to synthesize."),
         library: Path | None = typer.Option(None, "--library", help=_LIBRARY_HELP),
-        beats: bool = typer.Option(True, "--beats/--no-beats"),
+        beats: bool = typer.Option(True, "--beats/--no-beats", help="Motion-GPT beat gestures."),
         floor: float = typer.Option(0.0, "--floor", help="Fusion weight at prep start/retract end."),
         peak: float = typer.Option(1.0, "--peak", help="Fusion weight through the stroke."),
-        seed: int = typer.Option(0, "--seed"),
+        seed: int = typer.Option(0, "--seed", help="Seeds the turn texts and the beats."),
         as_json: bool = typer.Option(False, "--json", help="Print the JSON metrics line."),
     ) -> None:
         """Stroke timing against the anchor words' prominent syllables over synthesized turns."""

@@ -29,13 +29,14 @@ def _corpus(data: Path):
 
 def train_gpt_cmd(
     data: Path = typer.Option(..., help="g1talk corpus directory (train/validation splits)."),
-    out: Path = typer.Option(Path("runs/gpt/motion_gpt.safetensors"), "-o", "--out"),
+    out: Path = typer.Option(Path("runs/gpt/motion_gpt.safetensors"), "-o", "--out",
+                             help="Checkpoint to write (resumes if it exists)."),
     rvq: Path | None = typer.Option(None, help="Tokenizer checkpoint (default: shipped)."),
-    steps: int = typer.Option(2600),
-    batch: int = typer.Option(24),
-    lr: float = typer.Option(5e-4),
+    steps: int = typer.Option(2600, help="Optimizer steps."),
+    batch: int = typer.Option(24, help="Windows per step."),
+    lr: float = typer.Option(5e-4, help="Peak learning rate (cosine decay to a tenth)."),
     minutes: float = typer.Option(0.0, help="Stop (and save) after this many minutes; 0: no limit."),
-    threads: int = typer.Option(1),
+    threads: int = typer.Option(1, help="torch threads."),
     cache: Path = typer.Option(Path("runs/gpt_cache"), help="Token cache (keyed by RVQ+corpus)."),
     levels: int = typer.Option(6, help="Residual levels it predicts (the tokenizer's first N; "
                                "finer levels of a deeper tokenizer are left out)."),
@@ -81,9 +82,9 @@ def gesture_from_audio(
     rrd: Path | None = typer.Option(None, "--rrd", help="Also write a rerun recording."),
     gpt: Path | None = typer.Option(None, help="Motion-GPT checkpoint (default: shipped)."),
     rvq: Path | None = typer.Option(None, help="Tokenizer checkpoint (default: shipped)."),
-    seed: int = typer.Option(0),
-    temperature: float = typer.Option(0.9),
-    top_k: int = typer.Option(50, "--top-k"),
+    seed: int = typer.Option(0, help="Sampling seed."),
+    temperature: float = typer.Option(0.9, help="Sampling temperature."),
+    top_k: int = typer.Option(50, "--top-k", help="Sample among the k likeliest codes."),
 ) -> None:
     """Audio-driven beat gestures for a WAV file: Motion-GPT tokens decoded to a G1 motion."""
     import torch
@@ -150,13 +151,13 @@ PAPER_TABLE1 = {
 
 
 def bench_gpt(
-    json_out: bool = typer.Option(False, "--json"),
+    json_out: bool = typer.Option(False, "--json", help="Only the JSON line (no listing on stderr)."),
     data: Path | None = typer.Option(None, envvar="G1TALK_CORPUS",
                                      help="Corpus directory (its test split)."),  # fmt: skip
     gpt: Path | None = typer.Option(None, help="Motion-GPT checkpoint (default: shipped)."),
     rvq: Path | None = typer.Option(None, help="Tokenizer checkpoint (default: shipped)."),
-    split: str = typer.Option("test"),
-    seed: int = typer.Option(0),
+    split: str = typer.Option("test", help="Corpus split to score."),
+    seed: int = typer.Option(0, help="First sampling seed."),
     seeds: int = typer.Option(1, min=1, help="Sampling seeds to average over (seed, "
                               "seed+1000, ...); FGD varies from one to the next."),
 ) -> None:

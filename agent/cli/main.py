@@ -10,23 +10,41 @@ from __future__ import annotations
 
 import os
 import sys
+from importlib.metadata import version
 
 import typer
 
 from control.errors import UserError
 
 
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
 app = typer.Typer(
     name="g1talk",
-    help="Make a simulated Unitree G1 talk with meaningful co-speech gestures.",
+    help="Make a simulated Unitree G1 talk with meaningful co-speech gestures. Exit codes: 0 ok, "
+    "1 failure, 2 bad input or usage, 130 interrupted (Ctrl-C).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
 bench_app = typer.Typer(
-    help="Benchmarks: each prints a JSON object of metrics as its last stdout line (--json).",
+    help="Benchmarks: each prints one JSON object of metrics as its last stdout line; the "
+    "human listing and progress go to stderr (--json leaves the listing out).",
     no_args_is_help=True,
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"g1talk {version('g1talk')}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(show_version: bool = typer.Option(False, "--version", callback=_version,
+                                            is_eager=True, help="Print the version and exit.")
+          ) -> None:  # fmt: skip
+    """Make a simulated Unitree G1 talk with meaningful co-speech gestures."""
 app.add_typer(bench_app, name="bench")
 train_app = typer.Typer(help="Train the project's models (resumable, logged, plotted).",
                         no_args_is_help=True)  # fmt: skip
@@ -83,22 +101,29 @@ def main() -> None:
         code = app(standalone_mode=False)
     except UserError as exc:
         typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        sys.exit(EXIT_USAGE)
     except KeyboardInterrupt:  # before typer's own handling took over
-        code = 130
-    except typer.Abort:
-        typer.echo("aborted", err=True)
-        sys.exit(2)
+        code = EXIT_INTERRUPTED
+    except typer.Abort:  # click's answer to Ctrl-C at a prompt
+        code = EXIT_INTERRUPTED
     except Exception as exc:
         if _is_usage_error(exc):  # a bad flag or missing argument: one line, exit 2
             typer.echo(f"error: {exc.format_message()}", err=True)
-            sys.exit(2)
-        raise
-    if code == 130:
+            sys.exit(EXIT_USAGE)
+        raise  # a bug: the traceback, exit code 1
+    if code == EXIT_INTERRUPTED:
         typer.echo("interrupted", err=True)
-        sys.exit(2)
+        leave_now(EXIT_INTERRUPTED)
     if isinstance(code, int) and code:
         sys.exit(code)
+
+
+def leave_now(code: int) -> None:
+    """Exit at once: recordings are finalized and the robot left by now, and the interpreter's
+    teardown (garbage collection of the loaded models) would take seconds after a Ctrl-C."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def _is_usage_error(exc: Exception) -> bool:

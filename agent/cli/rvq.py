@@ -55,7 +55,8 @@ def _library_motions() -> list:
 
 
 def train_rvq_cmd(
-    out: Path = typer.Option(Path("runs/rvq/rvq.safetensors"), "-o", "--out"),
+    out: Path = typer.Option(Path("runs/rvq/rvq.safetensors"), "-o", "--out",
+                             help="Checkpoint to write (resumes if it exists)."),
     data: Path | None = typer.Option(None, help="g1talk corpus directory (training split)."),
     motions: list[Path] = typer.Option([], "--motions", help="More .npz/.csv clips or dirs."),
     g1_moves: Path | None = typer.Option(None, "--g1-moves", envvar="G1TALK_G1_MOVES",
@@ -63,8 +64,8 @@ def train_rvq_cmd(
     no_g1_moves: bool = typer.Option(False, "--no-g1-moves", help="Train without G1 Moves."),
     library: bool = typer.Option(True, help="Include the built-in gesture library clips."),
     steps: int = typer.Option(6000, help="Optimizer steps (12000 gave no better held-out error)."),
-    batch: int = typer.Option(32),
-    threads: int = typer.Option(2),
+    batch: int = typer.Option(32, help="Windows per step."),
+    threads: int = typer.Option(2, help="torch threads."),
     width: int | None = typer.Option(None, help="Channels of the convolutions (speed goes as "
                                      "1/width^2; default: RVQConfig's)."),
     code_dim: int | None = typer.Option(None, help="Dimension of each code."),
@@ -191,7 +192,7 @@ def plot_reconstruction(orig, rec, path: Path, joints: tuple[int, ...] | None = 
 
 
 def bench_rvq(
-    json_out: bool = typer.Option(False, "--json"),
+    json_out: bool = typer.Option(False, "--json", help="Only the JSON line (no listing on stderr)."),
     data: Path | None = typer.Option(None, help="Corpus directory (its test split)."),
     motions: list[Path] = typer.Option([], "--motions", help="Clips or dirs to evaluate."),
     rvq: Path | None = typer.Option(None, help="Tokenizer checkpoint (default: shipped)."),

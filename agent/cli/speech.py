@@ -13,6 +13,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from agent.cli.output import print_metrics
 from agent.speech import (
     TTS,
     Player,
@@ -251,16 +252,14 @@ def bench_tts(
         "words": n_words,
         "timing_monotonic": bool(monotonic),
     }
-    console.print(
-        f"{len(sentences)} sentences: {audio_s:.1f} s of audio in {compute_s:.2f} s; voice load "
-        f"{load_s:.1f} s; first audio of {latency_text!r}: "
-        + ", ".join(f"{1000 * f:.0f}" for f in firsts)
-        + " ms"
-    )
-    if json_out:
-        print(json.dumps(metrics))
-    else:
-        Console().print(metrics)
+    if not json_out:
+        console.print(
+            f"{len(sentences)} sentences: {audio_s:.1f} s of audio in {compute_s:.2f} s; voice "
+            f"load {load_s:.1f} s; first audio of {latency_text!r}: "
+            + ", ".join(f"{1000 * f:.0f}" for f in firsts)
+            + " ms"
+        )
+    print_metrics(console, metrics, json_out)
 
 
 def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:

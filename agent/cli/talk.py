@@ -56,8 +56,8 @@ def _config(controller: str, model: str | None, voice: Path | None, library: Pat
 
 
 # Options shared by the commands that run turns.
-_MODEL = typer.Option(None, "--model", help="LLM: a GGUF file, or smollm2 / gemma3 "
-                      "(default smollm2; or set G1TALK_MODEL).")  # fmt: skip
+_MODEL = typer.Option(None, "--model", envvar="G1TALK_MODEL",
+                      help="LLM: a GGUF file, or smollm2 / gemma3 (default gemma3).")  # fmt: skip
 _STYLE = typer.Option(None, "--prompt-style", help="chatml, template (the GGUF's own chat "
                       "template) or transcript (base models); default: by model.")  # fmt: skip
 _VOICE = typer.Option(None, "--voice", help="A piper .onnx voice (default: joe, en_US).")

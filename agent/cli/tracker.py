@@ -157,7 +157,7 @@ def bench_tracker(
     if per_clip is not None:
         per_clip.write_text(json.dumps(result.per_clip, indent=1) + "\n")
     if not json_out:
-        Console().print(_rmse_table(metrics, "user" if motions else split))
+        console.print(_rmse_table(metrics, "user" if motions else split))
     print(json.dumps(metrics))
 
 
