@@ -110,10 +110,12 @@ def write_replies(path: Path, bench: TurnBench) -> None:
 
 
 def run_soak_bench(config: SessionConfig, turns: int, report: Callable[[str], None] = print,
-                   every: int = 10) -> dict:  # fmt: skip
+                   every: int = 10, on_turn: Callable[[int], None] | None = None
+                   ) -> dict:  # fmt: skip
     """`turns` LLM turns in one session: errors, falls and the process's memory over them.
 
-    `report` gets a turn's error, and a progress line every `every` turns (0: none)."""
+    `report` gets a turn's error, and a progress line every `every` turns (0: none);
+    `on_turn(k)` is called after each turn."""
     if turns < 2:
         raise SessionError("--turns must be at least 2")
     msgs = load_bench_messages()
@@ -130,6 +132,8 @@ def run_soak_bench(config: SessionConfig, turns: int, report: Callable[[str], No
                     errors += 1
                     report(f"turn {k + 1}: {exc}")
                 rss.append(proc.memory_info().rss / 2**20)
+                if on_turn is not None:
+                    on_turn(k)
                 if every and (k + 1) % every == 0:
                     report(f"{k + 1} turns, rss {rss[-1]:.0f} MB, {session.falls} falls")
             falls = session.falls

@@ -127,7 +127,7 @@ def retarget(
     ),
     smooth: float = typer.Option(0.0, "--smooth", help="Gaussian smoothing sigma in seconds."),
     fps: float = typer.Option(50.0, "--fps", help="Output frame rate; 0 keeps the source rate."),
-    jobs: int = typer.Option(0, "-j", "--jobs", help="Worker processes (0: one per core)."),
+    jobs: int = typer.Option(0, "--workers", "-j", help="Worker processes (0: one per core)."),
 ) -> None:
     """Retarget BVH motion capture onto the G1 (GMR method, mink IK) and save G1Motion .npz."""
     config = _config(preset, upper_body, height, smooth, fps)

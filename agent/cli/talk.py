@@ -12,6 +12,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.progress import Progress
 
 from agent.cli.output import print_metrics
 from control.errors import UserError
@@ -354,12 +355,16 @@ def bench_turn(
     msgs = load_bench_messages(messages)[:limit]
     config = _config(controller, model, None, None, False, prompt_style=prompt_style)
 
-    def show(k: int, msg: str, r) -> None:
-        if not json_out:
-            console.print(f"{k + 1:>2} {msg} -> {r.reply}  [dim]({r.first_audio_s:.2f} s "
-                          f"to audio, rtf {r.rtf:.2f})[/]", highlight=False)  # fmt: skip
+    with Progress(console=console) as bar:
+        task = bar.add_task("turns", total=len(msgs))
 
-    bench = run_turn_bench(config, msgs, on_turn=show)
+        def show(k: int, msg: str, r) -> None:
+            bar.advance(task)
+            if not json_out:
+                console.print(f"{k + 1:>2} {msg} -> {r.reply}  [dim]({r.first_audio_s:.2f} s "
+                              f"to audio, rtf {r.rtf:.2f})[/]", highlight=False)  # fmt: skip
+
+        bench = run_turn_bench(config, msgs, on_turn=show)
     if replies is not None:
         write_replies(replies, bench)
     print_metrics(console, bench.metrics, json_out)
@@ -375,7 +380,10 @@ def bench_soak(
     from agent.app.bench import run_soak_bench
 
     config = _config(controller, model, None, None, False)
-    metrics = run_soak_bench(config, turns, report=console.print, every=0 if json_out else 10)
+    with Progress(console=console) as bar:
+        task = bar.add_task("turns", total=turns)
+        metrics = run_soak_bench(config, turns, report=console.print, every=0 if json_out else 10,
+                                 on_turn=lambda k: bar.advance(task))
     print_metrics(console, metrics, json_out)
 
 
