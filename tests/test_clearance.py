@@ -7,6 +7,8 @@ from control.clearance import ClearanceConfig, HandClearance, self_contact
 from control.tracker.clips import random_gesture
 from control.joints import JOINT_INDEX, home_pose
 from control.motion import G1Motion
+
+
 @pytest.fixture(scope="module")
 def hand_in_hip():
     """Held-out random gesture 100039 (4 s of it): the left wrist 33 mm into the hip at 3.2 s."""

@@ -4,6 +4,8 @@ import pytest
 from control.joints import G1_JOINTS
 from control.motion.keyframes import Keyframe, animate, demo_wave
 from control.motion import G1Motion, MotionError
+
+
 def test_save_load_roundtrip_keeps_everything(tmp_path):
     m = demo_wave()
     path = m.save(tmp_path / "m.npz")

@@ -6,6 +6,8 @@ from control.rollout import rollout
 from control.sim import G1Sim, SimulationUnstable
 from control.motion.keyframes import demo_wave
 from control.motion import G1Motion
+
+
 @pytest.fixture(scope="module")
 def sim():
     return G1Sim()
