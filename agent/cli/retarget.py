@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,8 +18,6 @@ from gesture.mocap import BUILTIN_PRESETS, RetargetConfig, RetargetError
 
 console = Console(stderr=True)
 
-_METRIC_KEYS = ("foot_slide_mm", "penetration_mm", "self_collision_frames_pct",
-                "limit_violations", "keybody_err_mm", "jitter")  # fmt: skip
 _PRESET_HELP = (f"Skeleton preset: {', '.join(BUILTIN_PRESETS)} or a TOML file mapping roles to "
                 "joint names (default: detect from the joint names).")  # fmt: skip
 
@@ -77,6 +74,8 @@ def _job(src: str, dst: str, config: RetargetConfig, csv: bool) -> _Done:
 
 
 def _table(done: list[_Done], title: str) -> Table:
+    from gesture.mocap.bench import METRIC_KEYS as _METRIC_KEYS
+
     table = Table(title=title)
     for col in ("clip", "preset", "frames", "slide mm", "pen. mm", "self-coll %", "limits",
                 "hand err mm", "jitter"):  # fmt: skip
@@ -97,6 +96,8 @@ def _table(done: list[_Done], title: str) -> Table:
 
 
 def _means(metrics: list[dict]) -> dict:
+    from gesture.mocap.bench import METRIC_KEYS as _METRIC_KEYS
+
     return {k: round(sum(m[k] for m in metrics) / len(metrics), 3) for k in _METRIC_KEYS}
 
 
@@ -177,40 +178,14 @@ def bench_retarget(
     IK, post-processing and metrics), leaving out the one-time model build and file parsing,
     the way GMR is timed; cpu_fps the same per second of this process's CPU time.
     """
-    from gesture.mocap import load_bvh, retarget_skeleton_motion, warm_up_ik
+    from gesture.mocap.bench import run_retarget_bench
 
     config = RetargetConfig(preset=preset, upper_body=upper_body, height=height)
-    paths = _bvh_files(files)
-    warm_up_ik(upper_body)
-    done: list[_Done] = []
-    frames = 0
-    wall = 0.0
-    cpu = 0.0
-    parse = 0.0
-    failed: list[str] = []
-    for path, _ in paths:
-        t0 = time.perf_counter()
-        try:
-            bvh = load_bvh(path)
-            t1, c1 = time.perf_counter(), time.process_time()
-            result = retarget_skeleton_motion(bvh, config)
-        except UserError as exc:  # one bad file must not hide the numbers of the others
-            failed.append(str(exc))
-            console.print(f"[red]skipped:[/] {exc}")
-            continue
-        wall += time.perf_counter() - t1
-        cpu += time.process_time() - c1
-        parse += t1 - t0
-        frames += bvh.num_frames
-        done.append(_Done(str(path), "", bvh.num_frames, result.preset, result.metrics.as_dict()))
-    if not done:
-        raise RetargetError(f"no clip could be retargeted: {failed[0]}")
-    means = _means([d.metrics for d in done])
-    # cpu_fps: the same frames per second of this process's CPU time, which tells how much of
-    # a low fps is other load on the machine
-    metrics = {"clips": len(done), "frames": frames, "fps": round(frames / max(wall, 1e-9), 1),
-               **means, "cpu_fps": round(frames / max(cpu, 1e-9), 1), "parse_s": round(parse, 3),
-               "failed": len(failed), "mode": "upper_body" if upper_body else "full_body"}  # fmt: skip
+    bench = run_retarget_bench([path for path, _ in _bvh_files(files)], config,
+                               report=lambda line: console.print(f"[red]skipped:[/] {line}"))
+    metrics = bench.metrics
+    done = [_Done(c.source, "", c.frames, c.preset, c.metrics) for c in bench.clips]
+    frames = metrics["frames"]
     if not json_out:
         console.print(_table(done, f"bench retarget: {len(done)} clips, {frames} frames, "
                                    f"{metrics['fps']} frames/s"))  # fmt: skip

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import typer
@@ -11,9 +10,7 @@ from rich.console import Console
 from agent.cli.output import print_metrics
 from control.joints import G1_JOINTS, GainSet
 from control.robot import RobotConfig
-from control.controllers import CONTROLLERS, ControllerError, make_controller
-from control.rollout import rollout
-from control.sim import G1Sim, SimConfig
+from control.controllers import CONTROLLERS, ControllerError
 from control.motion.keyframes import BUNDLED_MOTION
 from control.motion import G1Motion
 
@@ -61,37 +58,10 @@ def bench_sim(
     gains: str = typer.Option("any2track", help="PD gain set: any2track or beyondmimic."),
 ) -> None:
     """Hold the home pose, then follow the bundled motion; report falls and speed (one core)."""
-    import torch
+    from control.sim_bench import run_sim_bench
 
-    torch.set_num_threads(1)
     cfg = _robot_config(None, gains)
-    sim = G1Sim(SimConfig(robot=cfg))
-    ctl = make_controller(controller, sim)
-    stand = G1Motion.standing(hold_seconds)
-    wave = G1Motion.load(BUNDLED_MOTION)
-    steps = 0
-    t0 = time.perf_counter()
-    hold = rollout(stand, sim, ctl)
-    steps += len(hold.times)
-    follow = None
-    if not hold.fell:
-        follow = rollout(wave, sim, ctl, start_from_reference=False)
-        steps += len(follow.times)
-    wall = time.perf_counter() - t0
-    simulated = steps * sim.control_dt
-    fell = hold.fell or (follow is not None and follow.fell)
-    metrics = {
-        "seconds": round(hold_seconds, 3),
-        "fell": bool(fell),
-        "rtf": round(simulated / wall, 2),
-        "control_step_ms": round(1e3 * wall / max(steps, 1), 4),
-        "controller": controller,
-        "gains": cfg.gain_set.value,
-        "simulated_s": round(simulated, 2),
-        "hold_pelvis_min_m": round(float(hold.sim_root_pos[:, 2].min()), 4),
-        "follow_joint_rmse_mean": round(float(follow.joint_rmse.mean()), 5) if follow else None,
-        "follow_arm_rmse_mean": round(float(follow.joint_rmse[15:].mean()), 5) if follow else None,
-    }
+    metrics = run_sim_bench(hold_seconds, controller, cfg)
     print_metrics(console, metrics, json_out)
 
 

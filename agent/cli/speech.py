@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import json
-import statistics
 import time
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -19,16 +17,11 @@ from agent.speech import (
     Player,
     Word,
     assemble,
-    normalize_text,
-    text_words,
-    timings_monotonic,
 )
 from control.errors import UserError
 
 console = Console(stderr=True)
 
-BENCH_SENTENCES = "tts_sentences.txt"
-FIRST_AUDIO_WORDS = 12  # the benchmark's latency sentence is the first one with this many words
 
 
 class SpeechCommandError(UserError):
@@ -206,59 +199,17 @@ def plot_features(feats, wav: Path, path: Path, prominence) -> Path:
     return path
 
 
-def bench_sentences() -> list[str]:
-    text = resources.files("agent.data").joinpath(BENCH_SENTENCES).read_text(encoding="utf-8")
-    return [line.strip() for line in text.splitlines() if line.strip()]
-
-
 def bench_tts(
     json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON (last line)."),
     voice: Path | None = typer.Option(None, "--voice", help="Other piper .onnx voice."),
     repeats: int = typer.Option(3, help="Runs of the latency sentence (median is reported)."),
 ) -> None:
     """Speed and timing sanity of TTS over the 20 shipped sentences (voice loaded and warm)."""
-    sentences = bench_sentences()
-    latency_text = next(
-        (s for s in sentences if len(text_words(normalize_text(s))) == FIRST_AUDIO_WORDS), None
-    )
-    if latency_text is None:
-        raise SpeechCommandError(f"{BENCH_SENTENCES} has no {FIRST_AUDIO_WORDS}-word sentence")
-    t0 = time.perf_counter()
-    tts = TTS(voice)
-    load_s = time.perf_counter() - t0
-    tts.synthesize("Warm up the voice.")  # the first ONNX run allocates; a chat turn never pays it
+    from agent.speech.bench import run_tts_bench
 
-    audio_s = compute_s = 0.0
-    n_words = 0
-    monotonic = True
-    for s in sentences:
-        t0 = time.perf_counter()
-        utt = assemble(tts.stream(s), tts.sample_rate)
-        compute_s += time.perf_counter() - t0
-        audio_s += utt.duration
-        n_words += len(utt.words)
-        monotonic &= timings_monotonic(utt.words, utt.duration)
-
-    firsts = []
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        stream = tts.stream(latency_text)
-        next(stream)
-        firsts.append(time.perf_counter() - t0)
-        stream.close()
-    metrics = {
-        "rtf": round(audio_s / compute_s, 2),
-        "first_audio_ms": round(1000 * statistics.median(firsts), 1),
-        "words": n_words,
-        "timing_monotonic": bool(monotonic),
-    }
+    metrics, note = run_tts_bench(voice, repeats)
     if not json_out:
-        console.print(
-            f"{len(sentences)} sentences: {audio_s:.1f} s of audio in {compute_s:.2f} s; voice "
-            f"load {load_s:.1f} s; first audio of {latency_text!r}: "
-            + ", ".join(f"{1000 * f:.0f}" for f in firsts)
-            + " ms"
-        )
+        console.print(note)
     print_metrics(console, metrics, json_out)
 
 
