@@ -96,6 +96,20 @@ def test_sentences_and_phrases() -> None:
     assert T.split_phrases("Yes, I can do that.") == ["Yes, I can do that."]
 
 
+def test_long_unpunctuated_runs_split_at_word_boundaries() -> None:
+    from agent.speech.phrasing import MAX_PHRASE_WORDS
+
+    words = [f"word{i}" for i in range(600)]
+    phrases = T.split_phrases(" ".join(words) + ".")
+    sizes = [len(p.split()) for p in phrases]
+    assert max(sizes) <= MAX_PHRASE_WORDS and max(sizes) - min(sizes) <= 1
+    assert " ".join(phrases) == " ".join(words) + "."
+    # a clause split first, then the long clause in even parts
+    long = " ".join(words[:30])
+    assert T.split_phrases(f"Well then my friend, {long}.") == [
+        "Well then my friend,", " ".join(words[:15]), " ".join(words[15:30]) + "."]
+
+
 def test_fused_and_split_words_match_by_phoneme_counts() -> None:
     # words: "of"(2) "the"(2) "weather"(4); groups: "ofthe"(5) "weather"(4)
     assert word_timing.match_words_to_groups([2, 2, 4], [5, 4]) == [(0, 2, 0, 1), (2, 3, 1, 2)]
