@@ -133,6 +133,8 @@ def bench_tracker(
     seed: int = typer.Option(0, help="Seed of the randomized physics and the pushes."),
     g1_moves: Path | None = typer.Option(None, "--g1-moves", envvar="G1TALK_G1_MOVES",
                                          help="G1 Moves directory (default: the bundled copy)."),
+    plot: Path | None = typer.Option(None, "--plot", help="Also draw per-joint RMSE beside the "
+                                     "paper's Table 2 and the falls per clip (PNG)."),
 ) -> None:
     """Policy vs baseline on held-out clips: nominal, randomized physics, and a 40 N push.
 
@@ -156,6 +158,10 @@ def bench_tracker(
         metrics["g1_moves"] = G1MovesSet.locate(g1_moves).summary()
     if per_clip is not None:
         per_clip.write_text(json.dumps(result.per_clip, indent=1) + "\n")
+    if plot is not None:
+        from control.tracker.bench_plot import plot_tracker_bench
+
+        console.print(f"plot -> {plot_tracker_bench(result, plot)}")
     if not json_out:
         console.print(_rmse_table(metrics, "user" if motions else split))
     print(json.dumps(metrics))
