@@ -25,11 +25,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from control.joints import ARM_JOINTS, WAIST_JOINTS
-from gesture.library.model import GestureEntry
+from gesture.library import GestureEntry
 from control.motion import REFERENCE_FPS
 from gesture.models.rvq import DOWNSAMPLE, MotionTokenizer
 
 FPS = REFERENCE_FPS
+
+
 @dataclass(frozen=True)
 class FusionConfig:
     floor: float = 0.0  # semantic weight at the start of the preparation / end of the retraction

@@ -30,7 +30,7 @@ from control.errors import UserError
 from control.joints import ARM_JOINTS, HOME_PELVIS_HEIGHT, WAIST_JOINTS, home_pose
 from gesture.audio_features import extract, word_prominence
 from gesture.fusion import FusionConfig, LatentFuser, Placement, place
-from gesture.library.model import GestureLibrary, load_library
+from gesture.library import GestureLibrary, load_library
 from control.motion import REFERENCE_FPS, G1Motion, minimum_jerk
 from gesture.models.rvq import DOWNSAMPLE, MotionTokenizer
 
@@ -113,7 +113,7 @@ class GestureSynthesizer:
                  beats: bool = True, config: SynthesisConfig = SynthesisConfig(),
                  tokenizer: MotionTokenizer | None = None, retriever=None,
                  beat_generator=None):  # fmt: skip
-        from gesture.retrieval.retriever import GestureRetriever
+        from gesture.retrieval import GestureRetriever
 
         self.library = library if library is not None else load_library()
         self.config = config

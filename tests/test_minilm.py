@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from gesture.retrieval.minilm import MiniLM
-from gesture.retrieval.retriever import embedder_path
+from gesture.retrieval import embedder_path
 
 TEXTS = [
     "Hello there, it's great to meet you!",

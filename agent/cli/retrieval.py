@@ -26,7 +26,7 @@ console = Console(stderr=True)
 
 _LIBRARY_HELP = "Gesture library directory (default: the built-in G1 library)."
 _LLM_HELP = "off: embeddings only (default); on: a local GGUF chooses among the shortlist."
-_MODEL_HELP = "GGUF for --llm on (default: the packaged SmolLM2-135M)."
+_MODEL_HELP = "GGUF for --llm on (default: the agent's default model, as for chat)."
 
 
 class RetrievalCommandError(UserError):

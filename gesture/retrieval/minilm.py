@@ -1,10 +1,14 @@
 """A BERT encoder (MiniLM sentence embedder) in plain torch, read from a model directory.
 
-sentence-transformers takes 10-50 s just to import on this machine (it pulls in most of
-transformers), which every chat start paid before the first reply. The embedder the retriever
-uses is a 6-layer BERT with mean pooling and L2 normalization; this module runs exactly that from
-the same files (`config.json`, `model.safetensors`, `tokenizer.json`, `1_Pooling/config.json`),
-with the fast `tokenizers` library, and gives the same vectors (tests compare them).
+The embedder the retriever uses is a 6-layer BERT with mean pooling and L2 normalization; this
+module runs exactly that from the model directory's files (`config.json`, `model.safetensors`,
+`tokenizer.json`, `1_Pooling/config.json`) with the fast `tokenizers` library, and gives the
+same vectors as sentence-transformers (tests compare them) without its import, which takes
+10-50 s (it pulls in most of transformers) and would delay the first reply of every chat.
+
+Contract: `MiniLM(path)` raises ValueError for a model it does not implement (not BERT with
+GELU, not absolute positions, not mean pooling); `tokenize` truncates to `max_tokens`;
+`embed` gives unit sentence vectors and the last-layer wordpiece states.
 """
 
 from __future__ import annotations

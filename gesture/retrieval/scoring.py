@@ -1,0 +1,152 @@
+"""Label scores of clause embeddings against a `LabelIndex`.
+
+For a clause vector q and a label, on the cosine scale:
+
+    dense       = (best + w x mean) / (1 + w)   best: the label's best text of `max_kinds`;
+                                                mean: the mean over `mean_kinds` of its best
+                                                text of each kind (agreement across kinds);
+                                                w = `mean_weight`
+    lexical     = IDF-weighted share of the clause's content-word stems that are the label's
+                  keywords (label, meaning and short paraphrases)
+    similarity  = dense + lexical_weight x lexical   (the NONE threshold applies to it)
+    probability = a linear probe's probability of the label: class-balanced multinomial
+                  logistic regression trained at load time on the library's own texts of
+                  `probe_kinds`, so it works for any library
+    score       = similarity + probe_weight x probability   (the ranking)
+
+Contract: `Scorer(index, config)` trains (or reuses, per index digest and probe settings) the
+probe once; `dense`, `probability` and `lexical` are pure functions of their inputs.
+`Candidate` holds one label's scores for a clause.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gesture.retrieval.config import RetrievalConfig
+from gesture.retrieval.embedder import torch_threads
+from gesture.retrieval.index import LabelIndex, kind_ids
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One label's scores for a clause.
+
+    similarity = dense + lexical_weight x lexical (cosine scale; the NONE threshold applies to
+    it); score = similarity + probe_weight x probability (the ranking).
+    """
+
+    label: str
+    score: float
+    similarity: float
+    dense: float
+    lexical: float
+    probability: float
+    best_text: str  # the label's text the clause matched best
+
+
+# ----------------------------------------------------------------------------- the probe
+
+
+def train_probe(x: np.ndarray, y: np.ndarray, n_classes: int, c: float,
+                ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Multinomial logistic regression on unit vectors: (W (D, K), b (K,)).
+
+    Class-balanced (a label with many paraphrases gets no larger prior than a bare SeG row) and
+    L2-regularized like scikit-learn's `C`; full-batch L-BFGS from zero, so it is deterministic.
+    """
+    import torch
+
+    xt = torch.as_tensor(x, dtype=torch.float32)
+    yt = torch.as_tensor(y, dtype=torch.int64)
+    counts = torch.bincount(yt, minlength=n_classes).clamp(min=1).float()
+    weights = (len(y) / (n_classes * counts))[yt]
+    w = torch.zeros(x.shape[1], n_classes, dtype=torch.float32, requires_grad=True)
+    b = torch.zeros(n_classes, dtype=torch.float32, requires_grad=True)
+    opt = torch.optim.LBFGS([w, b], lr=1.0, max_iter=300, tolerance_grad=1e-5,
+                            tolerance_change=1e-10, history_size=20,
+                            line_search_fn="strong_wolfe")  # fmt: skip
+
+    def closure():
+        opt.zero_grad()
+        ce = torch.nn.functional.cross_entropy(xt @ w + b, yt, reduction="none")
+        loss = (weights * ce).sum() * c + 0.5 * (w * w).sum()
+        loss.backward()
+        return loss
+
+    with torch.enable_grad(), torch_threads(1):
+        opt.step(closure)
+    return w.detach().numpy(), b.detach().numpy()
+
+
+_PROBE_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _probe_for(index: LabelIndex, config: RetrievalConfig) -> tuple[np.ndarray, np.ndarray]:
+    key = (index.digest, config.probe_c, config.probe_kinds)
+    if key not in _PROBE_CACHE:
+        use = np.isin(index.kind, kind_ids(config.probe_kinds))
+        _PROBE_CACHE[key] = train_probe(index.vectors[use], index.owner[use], len(index.labels),
+                                        config.probe_c)  # fmt: skip
+    return _PROBE_CACHE[key]
+
+
+# ----------------------------------------------------------------------------- scoring
+
+
+class Scorer:
+    """Label scores of query vectors against a LabelIndex (the formulas of the module docstring)."""
+
+    def __init__(self, index: LabelIndex, config: RetrievalConfig):
+        self.index, self.config = index, config
+        n_labels = len(index.labels)
+        self.max_groups = np.isin(index.group_kind, kind_ids(config.max_kinds))
+        self.mean_groups = np.isin(index.group_kind, kind_ids(config.mean_kinds))
+        counts = np.bincount(index.group_label[self.mean_groups], minlength=n_labels)
+        self.mean_count = np.maximum(counts, 1)
+        self.has_max = np.bincount(index.group_label[self.max_groups], minlength=n_labels) > 0
+        self.probe = _probe_for(index, config) if config.probe_weight else None
+
+    def probability(self, queries: np.ndarray) -> np.ndarray:
+        """(N, L) the probe's label probabilities (zeros when the probe is off)."""
+        if self.probe is None:
+            return np.zeros((len(queries), len(self.index.labels)), dtype=np.float32)
+        logits = queries @ self.probe[0] + self.probe[1]
+        logits -= logits.max(axis=1, keepdims=True)
+        p = np.exp(logits)
+        return p / p.sum(axis=1, keepdims=True)
+
+    def group_max(self, queries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, G) best similarity per (label, kind) group, and (N, M) all similarities."""
+        sims = queries @ self.index.vectors.T
+        return np.maximum.reduceat(sims, self.index.group_start, axis=1), sims
+
+    def dense(self, queries: np.ndarray) -> np.ndarray:
+        """(N, L) dense label scores."""
+        idx, cfg = self.index, self.config
+        gmax, _ = self.group_max(queries)
+        n, n_labels = len(queries), len(idx.labels)
+        best = np.full((n_labels, n), -1.0, dtype=np.float32)
+        np.maximum.at(best, idx.group_label[self.max_groups], gmax[:, self.max_groups].T)
+        best = best.T
+        mean = np.zeros((n, n_labels), dtype=np.float32)
+        np.add.at(mean.T, idx.group_label[self.mean_groups], gmax[:, self.mean_groups].T)
+        mean /= self.mean_count
+        w = cfg.mean_weight
+        return np.where(self.has_max, (best + w * mean) / (1.0 + w), -1.0)
+
+    def lexical(self, stems: list[str]) -> np.ndarray:
+        """(L,) IDF-weighted share of the clause's content stems that are a label's keywords."""
+        idx = self.index
+        out = np.zeros(len(idx.labels), dtype=np.float32)
+        if not stems:
+            return out
+        default = max(idx.idf.values(), default=1.0)
+        weights = {s: idx.idf.get(s, default) for s in set(stems)}
+        total = sum(weights.values())
+        for li, words in enumerate(idx.keywords):
+            hit = sum(w for s, w in weights.items() if s in words)
+            out[li] = hit / total
+        return out
