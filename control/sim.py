@@ -12,8 +12,8 @@ import mujoco
 import numpy as np
 
 from control.joints import NUM_JOINTS, home_pose
-from control.robot import CONTROL_DECIMATION, RobotConfig, RobotIndex, load_model, robot_contacts
 from control.motion.rotations import quat_rotate
+from control.robot import CONTROL_DECIMATION, RobotConfig, RobotIndex, load_model, robot_contacts
 
 FALL_HEIGHT = 0.55  # m, pelvis below this is a fall
 FALL_TILT_DEG = 45.0  # torso tilt from vertical beyond this is a fall

@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from control.joints import ARM_JOINTS, WAIST_JOINTS
-from gesture.library import GestureEntry
 from control.motion import REFERENCE_FPS
+from gesture.library import GestureEntry
 from gesture.models.rvq import DOWNSAMPLE, MotionTokenizer
 
 FPS = REFERENCE_FPS

@@ -28,10 +28,10 @@ import numpy as np
 
 from control.errors import UserError
 from control.joints import ARM_JOINTS, HOME_PELVIS_HEIGHT, WAIST_JOINTS, home_pose
+from control.motion import REFERENCE_FPS, G1Motion, minimum_jerk
 from gesture.audio_features import extract, word_prominence
 from gesture.fusion import FusionConfig, LatentFuser, Placement, place
 from gesture.library import GestureLibrary, load_library
-from control.motion import REFERENCE_FPS, G1Motion, minimum_jerk
 from gesture.models.rvq import DOWNSAMPLE, MotionTokenizer
 
 FPS = REFERENCE_FPS

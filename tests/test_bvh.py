@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 from bvh_fixtures import arm_rotations, build, lafan_spec, seg_spec, standing_root, write_motion
 
-from control.motion.rotations import euler_to_matrix, matrix_to_euler, matrix_to_quat, quat_to_matrix
+from control.motion.rotations import (
+    euler_to_matrix,
+    matrix_to_euler,
+    matrix_to_quat,
+    quat_to_matrix,
+)
 from gesture.mocap import (
     BVHError,
     format_bvh,

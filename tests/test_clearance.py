@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from control.clearance import ClearanceConfig, HandClearance, self_contact
-from control.tracker.clips import random_gesture
 from control.joints import JOINT_INDEX, home_pose
 from control.motion import G1Motion
+from control.tracker.clips import random_gesture
 
 
 @pytest.fixture(scope="module")

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from bvh_fixtures import gesture_clip, lafan_spec, seg_spec, write_motion
 
-from agent.speech.seeded_voice import SeededPiperSpeaker
 from agent.speech import write_wav
+from agent.speech.seeded_voice import SeededPiperSpeaker
 from control.joints import ARM_JOINTS
 from gesture.audio_features import FEATURE_DIM
 from gesture.corpus import (

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from gesture.retrieval.minilm import MiniLM
 from gesture.retrieval import embedder_path
+from gesture.retrieval.minilm import MiniLM
 
 TEXTS = [
     "Hello there, it's great to meet you!",

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from control.joints import G1_JOINTS
-from control.motion.keyframes import Keyframe, animate, demo_wave
 from control.motion import G1Motion, MotionError
+from control.motion.keyframes import Keyframe, animate, demo_wave
 
 
 def test_save_load_roundtrip_keeps_everything(tmp_path):
@@ -80,8 +80,8 @@ def test_not_an_npz(tmp_path):
 
 
 def test_mirror_swaps_sides_and_reflects_the_root():
-    from control.tracker.clips import random_gesture
     from control.joints import JOINT_INDEX as J
+    from control.tracker.clips import random_gesture
 
     m = random_gesture(3, seconds=2.0)
     m.root_pos[:, 1] += 0.3

@@ -12,6 +12,13 @@ from typer.testing import CliRunner
 from control.tracker.clips import random_gesture
 from gesture.audio_features import FEATURE_DIM, FEATURE_SLICES, FeatureNormalizer
 from gesture.corpus import Corpus, TakeRecord, WindowSpec, finish_corpus, start_corpus, write_take
+from gesture.models.gpt_training import (
+    GPTTrainConfig,
+    TokenData,
+    TokenSplit,
+    tokenize_corpus,
+    train_gpt,
+)
 from gesture.models.metrics import (
     audio_onsets,
     beat_consistency,
@@ -31,7 +38,6 @@ from gesture.models.motion_gpt import (
     tokenizer_hash,
 )
 from gesture.models.rvq import MotionTokenizer, RVQConfig
-from gesture.models.gpt_training import GPTTrainConfig, TokenData, TokenSplit, tokenize_corpus, train_gpt
 from gesture.models.rvq_training import fit_normalizer
 
 CODES = 16

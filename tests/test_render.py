@@ -23,14 +23,14 @@ from agent.media import (
     replay_to_recording,
     sheet_layout,
     timeline_from_recording,
+    video,  # the module: its backend probe is patched below
 )
-from agent.media import video  # the module: its backend probe is patched below
-from control.joints import JOINT_INDEX
 from control.controllers import make_controller
+from control.joints import JOINT_INDEX
+from control.motion import G1Motion
+from control.motion.keyframes import BUNDLED_MOTION
 from control.rollout import rollout
 from control.sim import G1Sim
-from control.motion.keyframes import BUNDLED_MOTION
-from control.motion import G1Motion
 
 RATE = 22050
 SPEECH_START = 0.2  # s: the audio starts after the motion does, as in a turn

@@ -8,9 +8,9 @@ import pytest
 
 from agent.app.dialogue import DialogueError, load_dialogue, parse_dialogue
 from agent.app.llm import FALLBACK_REPLY
-from agent.media import read_recording
 from agent.app.session import Session, SessionConfig, TurnCallbacks
 from agent.app.streaming import ReplyStreamer
+from agent.media import read_recording
 
 BASELINE = SessionConfig(controller="baseline", beats=False)
 

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 
 from control.baseline import BaselineController, PDController
+from control.motion import G1Motion
+from control.motion.keyframes import demo_wave
 from control.rollout import rollout
 from control.sim import G1Sim, SimulationUnstable
-from control.motion.keyframes import demo_wave
-from control.motion import G1Motion
 
 
 @pytest.fixture(scope="module")

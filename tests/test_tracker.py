@@ -1,16 +1,15 @@
 import re
-import warnings
 
 import numpy as np
 import pytest
 import torch
 
 from control.baseline import BaselineController
-from control.tracker.clips import Clip, random_gesture
-from control.tracker.envs import Randomization, RewardConfig, TrackingEnvs
 from control.joints import G1_JOINTS, JOINT_INDEX
 from control.reference import ReferenceStream
 from control.sim import G1Sim
+from control.tracker.clips import Clip, random_gesture
+from control.tracker.envs import Randomization, RewardConfig, TrackingEnvs
 from control.tracker.policy import (
     OBS_DIM,
     ActorCritic,
@@ -93,7 +92,12 @@ def test_checkpoints_without_an_arm_cap_load_with_the_legacy_one(tmp_path):
     from dataclasses import asdict
 
     from control.checkpoint_io import save_tensors
-    from control.tracker.policy import LEGACY_ARM_ALPHA_MAX, PolicyConfig, load_checkpoint, save_checkpoint
+    from control.tracker.policy import (
+        LEGACY_ARM_ALPHA_MAX,
+        PolicyConfig,
+        load_checkpoint,
+        save_checkpoint,
+    )
 
     path = save_checkpoint(ActorCritic(), tmp_path / "p.safetensors")
     assert load_checkpoint(path)[0].config.arm_alpha_max == pytest.approx(0.1)
@@ -223,8 +227,8 @@ def test_ppo_improves_return_on_a_toy_tracking_task(tmp_path):
 
 
 def test_motor_demand_tells_executable_from_too_fast():
-    from control.tracker.clips import motor_demand, split_executable
     from control.motion import G1Motion
+    from control.tracker.clips import motor_demand, split_executable
 
     calm = random_gesture(3, seconds=4.0)
     demand = motor_demand(calm)
@@ -419,8 +423,13 @@ def test_track_records_the_clip_and_names_a_self_contact(tmp_path, monkeypatch, 
 
 
 def test_validation_clips_are_new_cuts_and_new_seeds_never_the_held_out_ones(tmp_path):
-    from control.tracker.clips import VALIDATION_SEED0, g1_moves_clips, held_out_clips, validation_clips
     from control.motion.csv_io import save_csv
+    from control.tracker.clips import (
+        VALIDATION_SEED0,
+        g1_moves_clips,
+        held_out_clips,
+        validation_clips,
+    )
 
     # A G1 Moves-like tree: five 16 s files, of which the third (sorted) is held out.
     (tmp_path / "moves").mkdir()
@@ -463,7 +472,6 @@ def test_bench_tracker_scores_a_users_clips_policy_only(tmp_path, monkeypatch, c
     import sys
 
     from agent import cli
-
     from control.motion import G1Motion
 
     calm = random_gesture(7, seconds=2.0)

@@ -34,8 +34,7 @@ from agent.app.dialogue import load_dialogue
 from agent.app.llm import LLMConfig, LocalLLM
 from agent.app.turn import SessionError, Turn, TurnCallbacks, TurnResult
 from agent.media import Recorder
-from agent.speech import Player
-from agent.speech import get_tts
+from agent.speech import Player, get_tts
 from control.controllers import make_controller
 from control.errors import UserError
 from control.joints import LEG_JOINTS, home_pose

@@ -29,6 +29,7 @@ from agent.speech import NothingToSayError, assemble
 from control.errors import UserError
 from control.reference import FUTURE_FRAMES
 
+
 class SessionError(UserError):
     """A turn that cannot be spoken or a session option that cannot be used."""
 

@@ -98,8 +98,7 @@ def prepare(
     hop: int = typer.Option(64, help="Frames between window starts."),
 ) -> None:
     """Retarget paired mocap + speech (ZEGGS/BEAT layout) into a training corpus."""
-    from gesture.corpus import PrepareError, find_pairs
-    from gesture.corpus import prepare_corpus
+    from gesture.corpus import PrepareError, find_pairs, prepare_corpus
     from gesture.library import refuse_inside_source_tree
 
     found, lonely = find_pairs(pairs)

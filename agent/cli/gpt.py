@@ -44,9 +44,9 @@ def train_gpt_cmd(
     """Train the Motion-GPT (resumable; checkpoint, best, log and loss plot next to OUT)."""
     import torch
 
-    from gesture.models.rvq import MotionTokenizer
     from gesture.models.gpt_training import GPTTrainConfig, tokenize_corpus, train_gpt
     from gesture.models.motion_gpt import GPTConfig
+    from gesture.models.rvq import MotionTokenizer
 
     torch.set_num_threads(threads)
     corpus = _corpus(data)

@@ -16,7 +16,6 @@ import typer
 
 from control.errors import UserError
 
-
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 app = typer.Typer(
@@ -53,8 +52,21 @@ app.add_typer(train_app, name="train")
 def _register_commands() -> None:
     """Add every concern's commands, in the order they appear in --help."""
     try:
-        from agent.cli import (data, doctor, gesture, gpt, library, render, retarget, retrieval,
-                               rvq, sim, speech, talk, tracker)
+        from agent.cli import (
+            data,
+            doctor,
+            gesture,
+            gpt,
+            library,
+            render,
+            retarget,
+            retrieval,
+            rvq,
+            sim,
+            speech,
+            talk,
+            tracker,
+        )
     except RuntimeError as exc:
         # mujoco rejects a bad MUJOCO_GL the moment it is imported, before any command runs.
         if "MUJOCO_GL" not in str(exc):

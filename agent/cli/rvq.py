@@ -48,8 +48,8 @@ def corpus_motions(data: Path, split: str) -> list:
 
 
 def _library_motions() -> list:
-    from gesture.library import load_library
     from control.motion import REFERENCE_FPS
+    from gesture.library import load_library
 
     return [e.motion.resample(REFERENCE_FPS) for e in load_library()]
 

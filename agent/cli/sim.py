@@ -8,11 +8,11 @@ import typer
 from rich.console import Console
 
 from agent.cli.output import print_metrics
-from control.joints import G1_JOINTS, GainSet
-from control.robot import RobotConfig
 from control.controllers import CONTROLLERS, ControllerError
-from control.motion.keyframes import BUNDLED_MOTION
+from control.joints import G1_JOINTS, GainSet
 from control.motion import G1Motion
+from control.motion.keyframes import BUNDLED_MOTION
+from control.robot import RobotConfig
 
 console = Console(stderr=True)
 

@@ -37,9 +37,9 @@ def train_tracker(
                                            "give --samples beyond its count."),
 ) -> None:
     """Train the MotionTracker with PPO (background-friendly: checkpoints every 5 minutes)."""
+    from control.motion.g1_moves import G1MovesSet
     from control.tracker.clips import training_clips
     from control.tracker.trainer import TrainConfig, Trainer, policy_to_train
-    from control.motion.g1_moves import G1MovesSet
     from gesture.library import load_library
 
     policy = policy_to_train(out, symmetric=symmetric, arm_alpha_max=arm_alpha)
@@ -76,8 +76,8 @@ def track(
     """Execute a motion with the MotionTracker (or a baseline) and record it."""
     from agent.media import ReplayOptions, replay_to_recording
     from control.clearance import self_contact
-    from control.rollout import Push
     from control.motion import G1Motion
+    from control.rollout import Push
 
     m = G1Motion.load(motion)
     p = Push(np.array([0.0, push, 0.0]), start=m.duration / 2) if push else None

@@ -11,11 +11,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agent.media.rrd_writer import Recorder
-from control.robot import RobotConfig
 from control.controllers import make_controller
+from control.motion import G1Motion
+from control.robot import RobotConfig
 from control.rollout import Push, RolloutResult, rollout
 from control.sim import G1Sim, SimConfig
-from control.motion import G1Motion
 
 
 @dataclass(frozen=True)

@@ -129,8 +129,8 @@ def _track(rec_joints, rec_root, kind: str, root_entity: str) -> PoseTrack | Non
 
 def timeline_from_recording(path: str | Path) -> Timeline:
     """Read what a frame shows from a g1talk recording (entity layout: agent.media.rrd_writer)."""
-    from agent.media.rrd_writer import REFERENCE, ROBOT
     from agent.media.rrd_reader import read_recording
+    from agent.media.rrd_writer import REFERENCE, ROBOT
 
     path = Path(path)
     # One read per part: a full read would also convert the static meshes (seconds).

@@ -27,8 +27,7 @@ from control.reference import ReferenceStream
 from control.robot import RobotConfig, _compiled
 from control.rollout import Push, rollout
 from control.sim import G1Sim
-from control.tracker.clips import (Clip, held_out_clips, motor_demands, user_clips,
-                                   validation_clips)
+from control.tracker.clips import Clip, held_out_clips, motor_demands, user_clips, validation_clips
 from control.tracker.envs import Randomization, randomize_model
 
 # The paper's Table 2 (simulation tracking RMSE, rad), in G1_JOINTS order.

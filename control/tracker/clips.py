@@ -29,10 +29,9 @@ import numpy as np
 
 from control.errors import UserError
 from control.joints import HOME_PELVIS_HEIGHT, LEG_JOINTS, flips_in_mirror, home_pose
-from control.motion.keyframes import Keyframe, animate
 from control.motion import REFERENCE_FPS, G1Motion
 from control.motion.g1_moves import G1MovesSet
-
+from control.motion.keyframes import Keyframe, animate
 
 # Ranges (rad) random gestures draw from: a conversational gesture space, left arm given;
 # the right arm mirrors roll and yaw.

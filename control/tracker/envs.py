@@ -16,8 +16,9 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from control.baseline import BaselineConfig, WholeBodyID
-from control.tracker.clips import Clip
 from control.joints import ARM_JOINTS, LEG_JOINTS, NUM_JOINTS, WAIST_JOINTS, GainSet, gains
+from control.motion.rotations import quat_conj, quat_mul, quat_to_rotvec
+from control.reference import FUTURE_OFFSETS, joint_derivatives
 from control.robot import (
     CONTROL_DECIMATION,
     FOOT_BODIES,
@@ -26,9 +27,8 @@ from control.robot import (
     RobotIndex,
     build_spec,
 )
-from control.reference import FUTURE_OFFSETS, joint_derivatives
+from control.tracker.clips import Clip
 from control.tracker.policy import ObsInputs, action_scale, observe
-from control.motion.rotations import quat_conj, quat_mul, quat_to_rotvec
 
 KEY_BODIES = ("pelvis", "torso_link", "left_elbow_link", "right_elbow_link",
               "left_wrist_yaw_link", "right_wrist_yaw_link",
@@ -388,7 +388,7 @@ class TrackingEnvs:
         return bank.joint_pos[frames] + (self.kd / self.kp) * bank.joint_vel[frames] + tau / self.kp
 
     def step(self, actions: np.ndarray):
-        s, bank = self.s, self.bank
+        s = self.s
         target_frames = self._ref(1)
         ctrl = self.baseline_ctrl(target_frames) + self.alpha * np.tanh(actions)
         control = np.zeros((self.B, CONTROL_DECIMATION, self.nctrl))

@@ -36,8 +36,17 @@ from torch import nn
 from control.baseline import BaselineController
 from control.checkpoint_io import load_tensors, save_tensors
 from control.errors import UserError
-from control.joints import (ARM_JOINTS, MIRROR_INDEX, MIRROR_SIGN, NUM_JOINTS, GainSet, gains,
-                            home_pose, mirror_joints, signed_permutation)
+from control.joints import (
+    ARM_JOINTS,
+    MIRROR_INDEX,
+    MIRROR_SIGN,
+    NUM_JOINTS,
+    GainSet,
+    gains,
+    home_pose,
+    mirror_joints,
+    signed_permutation,
+)
 from control.motion.rotations import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
 from control.reference import FUTURE_OFFSETS, ReferenceFrame
 from control.sim import G1Sim

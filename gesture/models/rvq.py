@@ -23,7 +23,13 @@ from control.checkpoint_io import load_tensors, save_tensors
 from control.errors import UserError
 from control.joints import ARM_JOINTS, LEG_JOINTS, WAIST_JOINTS
 from control.motion import REFERENCE_FPS, G1Motion
-from control.motion.rotations import quat_conj, quat_mul, quat_rotate, quat_to_rotvec, rotvec_to_quat
+from control.motion.rotations import (
+    quat_conj,
+    quat_mul,
+    quat_rotate,
+    quat_to_rotvec,
+    rotvec_to_quat,
+)
 
 DOWNSAMPLE = 4
 PARTS = ("body", "arms")

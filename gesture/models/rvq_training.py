@@ -23,8 +23,16 @@ from control.checkpoint_io import load_state, restore_rng, rng_state, save_state
 from control.graceful import StopOnSignal
 from control.motion import REFERENCE_FPS, G1Motion
 from control.motion.g1_moves import G1MovesSet
-from gesture.models.rvq import PARTS, MotionTokenizer, Normalizer, RVQConfig, RVQError, joint_columns
-from gesture.models.rvq import motion_features, reconstruction_losses
+from gesture.models.rvq import (
+    PARTS,
+    MotionTokenizer,
+    Normalizer,
+    RVQConfig,
+    RVQError,
+    joint_columns,
+    motion_features,
+    reconstruction_losses,
+)
 
 
 @dataclass
