@@ -351,8 +351,17 @@ class Trainer:
         return plot_training_log(self.log_path, self.out.with_suffix(".png"))
 
 
+def _smoothed(values: list[float], width: int = 25) -> np.ndarray:
+    """A trailing moving average over `width` iterations (the curve read through PPO's noise)."""
+    v = np.asarray(values, dtype=float)
+    c = np.cumsum(np.insert(np.nan_to_num(v), 0, 0.0))
+    lo = np.maximum(np.arange(len(v)) - width + 1, 0)
+    return (c[1:] - c[lo]) / (np.arange(len(v)) + 1 - lo)
+
+
 def plot_training_log(log_path: Path, out: Path) -> Path | None:
-    """Reward, fall fraction and speed against samples, from a training log."""
+    """Reward (raw and smoothed), falls, KL, value loss, learning rate, speed and the
+    curriculum against samples, from a training log."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -362,22 +371,33 @@ def plot_training_log(log_path: Path, out: Path) -> Path | None:
     if not rows:
         return None
     s = np.array([r["samples"] for r in rows]) / 1e6
-    fig, ax = plt.subplots(1, 4, figsize=(18, 3.6))
-    ax[0].plot(s, [r["reward_mean"] for r in rows])
-    ax[0].set_title("mean step reward")
-    ax[1].plot(s, [r["fall_frac"] for r in rows])
-    ax[1].set_title("episodes ending in a fall")
+    fig, axes = plt.subplots(2, 4, figsize=(18, 7))
+    ax = axes.ravel()
+
+    def curve(a, key: str, title: str, log: bool = False, smooth: bool = True) -> None:
+        values = [r.get(key, np.nan) for r in rows]
+        a.plot(s, values, lw=0.6, alpha=0.4 if smooth else 1.0)
+        if smooth:
+            a.plot(s, _smoothed(values), lw=1.4)
+        a.set_title(title)
+        if log:
+            a.set_yscale("log")
+
+    curve(ax[0], "reward_mean", "mean step reward (smoothed)")
+    curve(ax[1], "fall_frac", "episodes ending in a fall")
     ax[1].set_ylim(0, 1)
-    ax[2].plot(s, [r["samples_per_s"] for r in rows])
-    ax[2].set_title("samples / s")
-    # The curriculum: kernel widths (rad^2), joint-term weights and the exploration std, log
-    # scale.
-    for key in ("arm_sigma", "leg_sigma", "action_std", "w_leg", "w_arm"):
+    curve(ax[2], "kl", "KL per update", log=True)
+    curve(ax[3], "value_loss", "value loss", log=True)
+    curve(ax[4], "lr", "learning rate (KL-adaptive)", log=True, smooth=False)
+    curve(ax[5], "samples_per_s", "samples / s")
+    curve(ax[6], "action_std", "exploration std", smooth=False)
+    # The curriculum: kernel widths (rad^2) and joint-term weights, log scale.
+    for key in ("arm_sigma", "leg_sigma", "w_leg", "w_arm"):
         if any(key in r for r in rows):
-            ax[3].plot(s, [r.get(key, np.nan) for r in rows], label=key)
-    ax[3].set_yscale("log")
-    ax[3].set_title("curriculum")
-    ax[3].legend(fontsize=8)
+            ax[7].plot(s, [r.get(key, np.nan) for r in rows], label=key)
+    ax[7].set_yscale("log")
+    ax[7].set_title("curriculum")
+    ax[7].legend(fontsize=8)
     for a in ax:
         a.set_xlabel("samples (M)")
         a.grid(alpha=0.3)

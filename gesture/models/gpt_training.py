@@ -4,7 +4,7 @@ Data: every take of the corpus is tokenized once with the RVQ-VAE it is trained 
 (`MotionTokenizer.encode`) and its audio features pooled per token step; both are cached under
 `runs/gpt_cache/<rvq hash>-<corpus hash>.npz`, so a restart skips the encoding. Training windows
 are `window` steps at random places in the training takes (a share of them at a take's start,
-where generation starts from nothing); the loss is the mean cross-entropy of the 8 heads with
+where generation starts from nothing); the loss is the mean cross-entropy of the heads (one per part and level) with
 the true coarser codes fed to the finer heads (teacher forcing). Validation loss on fixed
 windows of the validation split every `eval_every` steps.
 
@@ -358,7 +358,8 @@ def plot_gpt_log(log_path: Path, out: Path) -> Path | None:
     if val:
         ax[0].plot([r["step"] for r in val], [r["val_loss"] for r in val], "o-", ms=2,
                    label="validation")  # fmt: skip
-    ax[0].set_title("cross-entropy, mean of the 8 heads")
+    heads = len([k for k in rows[-1] if k.startswith("ce_")])
+    ax[0].set_title(f"cross-entropy, mean of the {heads} heads")
     for key in [k for k in rows[-1] if k.startswith("ce_")]:
         ax[1].plot([r["step"] for r in rows], [r[key] for r in rows], lw=0.8, label=key[3:])
     ax[1].set_title("train cross-entropy per head (part, level)")
