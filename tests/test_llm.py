@@ -56,7 +56,7 @@ def test_reply_ok_is_the_benchmark_rule():
 
 
 def test_transcript_style_prompt_keeps_a_fixed_prefix(monkeypatch):
-    from agent import llm as llm_module
+    from agent.app import llm as llm_module
 
     class Fake:  # llama.cpp stand-in: records what would be evaluated
         metadata = {}
@@ -106,7 +106,7 @@ def test_a_repeated_reply_is_not_remembered(monkeypatch):
             return {"choices": [{"text": ""}]}
 
     monkeypatch.setattr(llama_cpp, "Llama", Fake)
-    from agent import llm as llm_module
+    from agent.app import llm as llm_module
 
     llm = LocalLLM(LLMConfig(model=llm_module.default_model_path(), style="transcript"))
     llm.remember("Hi", "I can help you with that.")

@@ -290,7 +290,7 @@ def test_cli_file_folder_and_bench(tmp_path, monkeypatch, capsys):
     assert motion.fps == 50.0 and motion.joint_pos.shape[1] == len(G1_JOINTS)
 
     code, _, err = _cli(monkeypatch, capsys, "retarget", str(clips), "-o", str(tmp_path / "out"),
-                        "--csv", "--jobs", "2")  # fmt: skip
+                        "--csv", "--workers", "2")  # fmt: skip
     assert code == 0, err
     assert (tmp_path / "out" / "a.npz").is_file() and (tmp_path / "out" / "sub" / "b.npz").is_file()
     assert (tmp_path / "out" / "sub" / "b.csv").is_file()

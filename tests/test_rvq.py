@@ -251,7 +251,7 @@ def test_resuming_with_other_settings_is_refused(tmp_path, clips):
 def test_train_rvq_rejects_a_share_outside_zero_to_one(monkeypatch, capsys, tmp_path):
     import sys
 
-    from agent import cli
+    from agent.cli import main as cli
 
     monkeypatch.setattr(sys, "argv", ["g1talk", "train", "rvq", "--real-share", "1.5",
                                       "-o", str(tmp_path / "r.safetensors")])  # fmt: skip
@@ -267,7 +267,7 @@ def test_train_rvq_rejects_a_share_outside_zero_to_one(monkeypatch, capsys, tmp_
 def test_train_rvq_rejects_bad_augmentation(monkeypatch, capsys, tmp_path, args, message):
     import sys
 
-    from agent import cli
+    from agent.cli import main as cli
 
     monkeypatch.setattr(sys, "argv", ["g1talk", "train", "rvq", *args,
                                       "-o", str(tmp_path / "r.safetensors")])  # fmt: skip

@@ -310,7 +310,7 @@ def test_ctrl_c_finishes_the_iteration_saves_and_resumes_there(tmp_path):
 
 
 def test_bench_summary_pools_rmse_and_offset_over_frames():
-    from agent.cli.tracker import _summarize
+    from control.tracker.bench import _summarize
 
     def cond(err: float, frames: int, fell: bool = False) -> dict:
         e = np.full(29, err)
@@ -352,7 +352,7 @@ def test_bench_summary_pools_rmse_and_offset_over_frames():
 
 
 def test_the_bar_puts_the_baselines_errors_where_both_stay_up():
-    from agent.cli.tracker import _summarize
+    from control.tracker.bench import _summarize
 
     def cond(err: float, frames: int, fell: bool = False) -> dict:
         e = np.full(29, err)
@@ -409,7 +409,7 @@ def test_training_keeps_the_resumed_networks_settings_unless_told(tmp_path):
 def test_track_records_the_clip_and_names_a_self_contact(tmp_path, monkeypatch, capsys):
     import sys
 
-    from agent import cli
+    from agent.cli import main as cli
 
     clip = tmp_path / "hand_in_hip.npz"
     random_gesture(100039, seconds=3.5, tempo=1.3).save(clip)
@@ -453,7 +453,7 @@ def test_validation_clips_are_new_cuts_and_new_seeds_never_the_held_out_ones(tmp
 
 
 def test_bench_summary_without_baseline_runs_reports_the_policy_only():
-    from agent.cli.tracker import _summarize
+    from control.tracker.bench import _summarize
 
     frames, e = 50, np.full(29, 0.02)
     cond = {"fell": False, "sq": (frames * e**2).tolist(), "err": (frames * e).tolist(),
@@ -471,7 +471,7 @@ def test_bench_tracker_scores_a_users_clips_policy_only(tmp_path, monkeypatch, c
     import json
     import sys
 
-    from agent import cli
+    from agent.cli import main as cli
     from control.motion import G1Motion
 
     calm = random_gesture(7, seconds=2.0)
@@ -504,8 +504,8 @@ def test_bench_tracker_scores_a_users_clips_policy_only(tmp_path, monkeypatch, c
 def test_policy_only_pushes_the_policy_as_the_full_benchmark_does(monkeypatch):
     from types import SimpleNamespace
 
-    import control.rollout
-    from agent.cli.tracker import _evaluate_clip
+    import control.tracker.bench
+    from control.tracker.bench import _evaluate_clip
 
     pushes = []
 
@@ -516,7 +516,7 @@ def test_policy_only_pushes_the_policy_as_the_full_benchmark_does(monkeypatch):
         return SimpleNamespace(fell=False, sim_joint_pos=q, ref_joint_pos=q, times=np.arange(5),
                                ref_root_pos=np.zeros((5, 3)), sim_root_pos=np.zeros((5, 3)))
 
-    monkeypatch.setattr(control.rollout, "rollout", fake_rollout)
+    monkeypatch.setattr(control.tracker.bench, "rollout", fake_rollout)
     motion = random_gesture(5, seconds=2.0)
     _evaluate_clip((0, motion, None, 11, ("policy", "baseline")))
     both = list(pushes)

@@ -380,7 +380,7 @@ def plot_training_log(log_path: Path, out: Path) -> Path | None:
         if smooth:
             a.plot(s, _smoothed(values), lw=1.4)
         a.set_title(title)
-        if log:
+        if log and np.nanmax(np.asarray(values, dtype=float), initial=0.0) > 0:
             a.set_yscale("log")
 
     curve(ax[0], "reward_mean", "mean step reward (smoothed)")
