@@ -50,6 +50,7 @@ def test_frame_count_matches_motion_frames(frames: int) -> None:
     assert A.num_frames(duration + 0.5 / A.FPS) == frames  # frame k covers [k/50, (k+1)/50)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seconds", [0.01, 0.5, 1.37, 3.0])
 def test_feature_matrix_shape(seconds: float) -> None:
     y = tone(140.0, seconds, 0.3)
@@ -63,6 +64,7 @@ def test_feature_matrix_shape(seconds: float) -> None:
     assert np.allclose(f.times[:3], [0.0, 0.02, 0.04][:n])
 
 
+@pytest.mark.slow
 def test_any_rate_and_channels_give_the_same_frames() -> None:
     y = click_track(np.array([0.4, 1.1]), 1.6)
     base = A.extract(y, SR)
@@ -77,6 +79,7 @@ def test_any_rate_and_channels_give_the_same_frames() -> None:
         assert np.abs(other.onset_times[:, None] - np.array([0.4, 1.1])).min(axis=0).max() < 0.02
 
 
+@pytest.mark.slow
 def test_click_onsets_within_20_ms() -> None:
     clicks = np.array([0.3, 0.71, 1.05, 1.5, 1.93, 2.4, 2.77])
     f = A.extract(click_track(clicks, 3.2), SR)
@@ -91,6 +94,7 @@ def test_click_onsets_within_20_ms() -> None:
         )
 
 
+@pytest.mark.slow
 def test_beats_of_a_steady_click_track() -> None:
     clicks = np.arange(0.5, 6.0, 0.5)  # 120 bpm
     f = A.extract(click_track(clicks, 6.5, noise=0.0), SR)

@@ -205,6 +205,7 @@ def _cli(monkeypatch, capsys, *args: str) -> tuple[int, str]:
     return info.value.code, capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cli_malformed_input_exit_code_2(seg_file, tmp_path, monkeypatch, capsys):
     for name, text, fragment, _ in _malformed(seg_file, tmp_path):
         path = tmp_path / f"cli_{name.replace(' ', '_')}.bvh"
@@ -216,6 +217,7 @@ def test_cli_malformed_input_exit_code_2(seg_file, tmp_path, monkeypatch, capsys
         assert "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_cli_subprocess_exit_code(seg_file, tmp_path):
     import subprocess
 

@@ -1,3 +1,5 @@
+import pytest
+
 """`g1talk chat` driven through stdin (in process), and `g1talk view` on a bad file."""
 
 import subprocess
@@ -10,6 +12,7 @@ from agent.cli.main import app
 from agent.media import read_recording
 
 
+@pytest.mark.slow
 def test_chat_through_stdin_answers_saves_and_quits(tmp_path):
     record, saved = tmp_path / "chat.rrd", tmp_path / "saved.rrd"
     result = CliRunner().invoke(
@@ -33,6 +36,7 @@ def test_chat_through_stdin_answers_saves_and_quits(tmp_path):
     assert copy.texts("/speech/words") == read_recording(record).texts("/speech/words")
 
 
+@pytest.mark.slow
 def test_view_of_a_bad_file_is_one_line_exit_2(tmp_path):
     junk = tmp_path / "junk.rrd"
     junk.write_bytes(b"not a recording")

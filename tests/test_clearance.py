@@ -24,6 +24,7 @@ def _with_joints(motion: G1Motion, q: np.ndarray) -> G1Motion:
     return G1Motion(motion.fps, motion.root_pos, motion.root_quat, q)
 
 
+@pytest.mark.slow
 def test_self_contact_finds_a_hand_driven_into_the_hip(hand_in_hip):
     hit = self_contact(hand_in_hip)
     assert hit is not None and hit.depth > 0.02 and 3.0 < hit.time < 3.5
@@ -31,6 +32,7 @@ def test_self_contact_finds_a_hand_driven_into_the_hip(hand_in_hip):
     assert self_contact(G1Motion.standing(1.0)) is None
 
 
+@pytest.mark.slow
 def test_clearance_rolls_the_shoulder_out_only_where_the_arm_is_too_close(hand_in_hip, guard):
     q = hand_in_hip.joint_pos
     cleared = guard.clear(q)

@@ -33,6 +33,7 @@ def _g1talk(*args: str, **kwargs) -> subprocess.CompletedProcess:
                           text=True, timeout=300, cwd=kwargs.pop("cwd", None), **kwargs)
 
 
+@pytest.mark.slow
 def test_train_commands_are_registered_when_run_as_a_module():
     # `python -m agent.cli` runs the CLI as __main__; groups imported from agent.cli.main by the
     # command modules would be a second copy that the running app never shows.
@@ -58,11 +59,13 @@ def test_g1talk_variables_are_option_envvars():
     assert {"G1TALK_MODEL", "G1TALK_G1_MOVES", "G1TALK_CORPUS"} <= envvars
 
 
+@pytest.mark.slow
 def test_version():
     out = _g1talk("--version")
     assert out.returncode == 0 and out.stdout.startswith("g1talk ")
 
 
+@pytest.mark.slow
 def test_bad_flag_is_one_line_and_exit_code_2():
     out = _g1talk("bench", "tracker", "--no-such-flag")
     assert out.returncode == 2

@@ -135,6 +135,7 @@ def _fake_speech(seed: int, n_words: int = 60):
     return words, prominence, int((t + 1.0) * 50) + 1
 
 
+@pytest.mark.slow
 def test_composed_motion_is_smooth_safe_and_on_the_beat(resources):
     words, prominence, n = _fake_speech(0)
     composed = Composer(resources, np.random.default_rng(5), 0.9).compose(words, prominence, n)
@@ -195,6 +196,7 @@ def test_composed_motion_is_smooth_safe_and_on_the_beat(resources):
     assert rest.max() < 0.05
 
 
+@pytest.mark.slow
 def test_composer_is_deterministic_for_a_seed(resources):
     words, prominence, n = _fake_speech(1)
     a = Composer(resources, np.random.default_rng(9), 0.7).compose(words, prominence, n)
@@ -223,6 +225,7 @@ def test_plan_is_deterministic_and_splits_sentences():
 # ----------------------------------------------------------------------------- tiny bootstrap
 
 
+@pytest.mark.slow
 def test_tiny_bootstrap_writes_valid_shards(tiny):
     out, result, _ = tiny
     corpus = Corpus(out)
@@ -256,6 +259,7 @@ def test_tiny_bootstrap_writes_valid_shards(tiny):
     assert norm.mean.shape == (FEATURE_DIM,)
 
 
+@pytest.mark.slow
 def test_bootstrap_split_has_no_leakage(tiny):
     out, _, _ = tiny
     corpus = Corpus(out)
@@ -270,6 +274,7 @@ def test_bootstrap_split_has_no_leakage(tiny):
     assert not spoken["train"] & spoken["test"] and not spoken["train"] & spoken["validation"]
 
 
+@pytest.mark.slow
 def test_bootstrap_resumes_and_is_deterministic(tiny, resources, tmp_path):
     out, result, sentences = tiny
     again = bootstrap(out, minutes=0.25, seed=3, workers=1, take_seconds=(3.0, 5.0),
@@ -300,6 +305,7 @@ def test_bootstrap_needs_speech_passed_in(tmp_path):
     assert not (tmp_path / "c").exists()
 
 
+@pytest.mark.slow
 def test_stats_and_plot_command(tiny, tmp_path):
     from typer.testing import CliRunner
 
@@ -385,6 +391,7 @@ def test_textgrid_long_and_short_format(tmp_path):
     assert [(w.text, w.start, w.end) for w in read_textgrid(short)] == [("yes", 0.0, 1.0)]
 
 
+@pytest.mark.slow
 def test_prepared_pairs_are_aligned_and_split_by_take(tmp_path):
     pairs = tmp_path / "pairs"
     pairs.mkdir()
@@ -451,6 +458,7 @@ def test_windows_and_corpus_errors(tmp_path):
         start_corpus(tmp_path / "full", "bootstrap", {"seed": 1})
 
 
+@pytest.mark.slow
 def test_recompose_gives_the_take_back_for_draw_0_and_another_motion_otherwise(tiny, resources):
     out, _, _ = tiny
     corpus = Corpus(out)
@@ -464,6 +472,7 @@ def test_recompose_gives_the_take_back_for_draw_0_and_another_motion_otherwise(t
     assert np.abs(other.joint_pos - recorded.joint_pos).max() > 0.01
 
 
+@pytest.mark.slow
 def test_fgd_floor_of_a_bootstrap_split_is_finite_and_positive(tiny):
     import torch
 

@@ -9,6 +9,8 @@ import tomllib
 from importlib.metadata import packages_distributions
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 OURS = {"agent", "control", "gesture", "prompts"}
 
@@ -51,6 +53,7 @@ def _undeclared(folders: list[str], declared: set[str]) -> list[str]:
     return problems
 
 
+@pytest.mark.slow
 def test_package_imports_resolve_to_declared_dependencies():
     assert _undeclared(["agent", "control", "gesture", "prompts"], _declared()) == []
 

@@ -56,6 +56,7 @@ def test_builtin_library_has_every_required_label(builtin):
         assert not e.phases.problems(e.duration), e.name
 
 
+@pytest.mark.slow
 def test_builtin_clips_respect_limits_and_never_touch_themselves(builtin):
     checker = SelfCollisionChecker()
     options = replace(BUILTIN_VALIDATION, simulate=False)
@@ -65,6 +66,7 @@ def test_builtin_clips_respect_limits_and_never_touch_themselves(builtin):
     assert not bad
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("label", ["ARMS RAISE V-SHAPE", "ARMS EXPLODE"])
 def test_brisk_builtin_gestures_stay_up_with_the_baseline(builtin, label):
     report = validate_entry(builtin.get(label), ValidationOptions(simulate=True))
@@ -314,6 +316,7 @@ def seg_import(tmp_path_factory):
     return import_seg(seg, root / "library", workers=2), root / "library"
 
 
+@pytest.mark.slow
 def test_fake_seg_imports_with_labels_meanings_and_phases(seg_import):
     result, out = seg_import
     lib = GestureLibrary.load(out)
@@ -342,6 +345,7 @@ def test_imported_library_validates(seg_import):
     assert report.metrics()["entries"] == 2
 
 
+@pytest.mark.slow
 def test_seg_rows_and_files_give_clear_errors(tmp_path):
     bad_row = [*ROWS, ["SA-003", "MOCCA", "", "no label", "meaning", "x"]]
     seg = _write_seg(tmp_path / "a", bad_row, {})
@@ -371,6 +375,7 @@ def test_seg_rows_and_files_give_clear_errors(tmp_path):
         import_seg(tmp_path / "nowhere", tmp_path / "out_e")
 
 
+@pytest.mark.slow
 def test_cli_reports_a_bad_row_in_one_line(tmp_path):
     bad_row = [["SA-001", "MOCCA", None, "no label", "meaning", "x"]]
     seg = _write_seg(tmp_path, bad_row, {})

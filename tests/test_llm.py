@@ -29,6 +29,7 @@ def test_missing_model_is_a_user_error(tmp_path):
         LocalLLM(LLMConfig(model=tmp_path / "none.gguf"))
 
 
+@pytest.mark.slow
 def test_default_model_answers_and_remembers():
     llm = LocalLLM(LLMConfig(max_tokens=12, memory_turns=2))
     for q in ("Hello!", "How are you?", "Bye!"):
@@ -55,6 +56,7 @@ def test_reply_ok_is_the_benchmark_rule():
         assert not reply_ok(bad), bad
 
 
+@pytest.mark.slow
 def test_transcript_style_prompt_keeps_a_fixed_prefix(monkeypatch):
     from agent.app import llm as llm_module
 
@@ -93,6 +95,7 @@ def test_memory_window_is_cut_in_blocks_so_prompts_extend_each_other():
     assert kept[4] == ["q3", "q4"] and kept[6] == ["q3", "q4", "q5", "q6"]
 
 
+@pytest.mark.slow
 def test_a_repeated_reply_is_not_remembered(monkeypatch):
     import llama_cpp
 

@@ -19,6 +19,7 @@ def minilm():
     return MiniLM(embedder_path())
 
 
+@pytest.mark.slow
 def test_vectors_and_wordpieces_match_sentence_transformers(minilm):
     st = pytest.importorskip("sentence_transformers")
     ref = st.SentenceTransformer(str(embedder_path()), device="cpu")
@@ -30,6 +31,7 @@ def test_vectors_and_wordpieces_match_sentence_transformers(minilm):
     np.testing.assert_array_equal(enc["offset_mapping"].numpy(), batch.offsets)
 
 
+@pytest.mark.slow
 def test_padding_does_not_change_a_text_vector(minilm):
     alone, _ = minilm.embed(minilm.tokenize(TEXTS[3:]))
     together, _ = minilm.embed(minilm.tokenize(TEXTS))
@@ -37,6 +39,7 @@ def test_padding_does_not_change_a_text_vector(minilm):
     assert np.allclose(np.linalg.norm(together, axis=1), 1.0, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_long_input_is_truncated_to_the_position_table(minilm):
     batch = minilm.tokenize(["word " * 2000])
     assert batch.ids.shape[1] == minilm.max_tokens

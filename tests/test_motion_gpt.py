@@ -141,6 +141,7 @@ def test_pool_audio_steps_and_errors():
         pool_audio(np.zeros((8, 12)))
 
 
+@pytest.mark.slow
 def test_tiny_model_overfits_a_short_sequence(tmp_path):
     rng = np.random.default_rng(5)
     n = 16
@@ -261,6 +262,7 @@ def _tiny_corpus(root: Path) -> Corpus:
     return Corpus(root)
 
 
+@pytest.mark.slow
 def test_trainer_caches_tokens_resumes_and_plots(tmp_path, tok):
     corpus = _tiny_corpus(tmp_path / "c")
     data = tokenize_corpus(corpus, tok, TINY, tmp_path / "cache")
@@ -331,6 +333,7 @@ def test_metric_building_blocks():
 # ----------------------------------------------------------------------------- CLI
 
 
+@pytest.mark.slow
 def test_cli_gesture_from_audio_and_bench(tmp_path, generator, tok):
     from agent.cli.main import app
 

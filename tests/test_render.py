@@ -65,6 +65,7 @@ def say_recording(tmp_path_factory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_mp4_has_expected_frames_duration_and_audio(say_recording, tmp_path):
     out = tmp_path / "say.mp4"
     result = render_recording(say_recording, out, RenderOptions(width=160, height=120, fps=10))
@@ -83,6 +84,7 @@ def test_mp4_has_expected_frames_duration_and_audio(say_recording, tmp_path):
     assert onset == pytest.approx(SPEECH_START, abs=0.01)  # the speech starts where it was logged
 
 
+@pytest.mark.slow
 def test_recording_timeline_has_words_gestures_and_audio(say_recording):
     tl = timeline_from_recording(say_recording)
     assert [w for _, w in tl.words] == ["Hello", "there,", "friend."]
@@ -92,6 +94,7 @@ def test_recording_timeline_has_words_gestures_and_audio(say_recording):
     assert tl.span() == (pytest.approx(0.0), pytest.approx(SPEECH_START + SPEECH_S, abs=1e-3))
 
 
+@pytest.mark.slow
 def test_contact_sheet_has_the_grid_size(say_recording, tmp_path):
     out = tmp_path / "say.png"
     opts = RenderOptions(width=96, height=72, frames=5, columns=3, camera="follow")
@@ -108,6 +111,7 @@ def test_contact_sheet_has_the_grid_size(say_recording, tmp_path):
         assert img[y : y + 72, x : x + 96].std() > 10
 
 
+@pytest.mark.slow
 def test_replay_recording_renders(tmp_path):
     rrd = tmp_path / "replay.rrd"
     replay_to_recording(short_motion(0.5), rrd)
@@ -118,6 +122,7 @@ def test_replay_recording_renders(tmp_path):
     assert video.probe_mp4(tmp_path / "replay.mp4").audio_rate is None
 
 
+@pytest.mark.slow
 def test_motion_npz_renders_kinematic_and_tracked(tmp_path):
     npz = short_motion(0.4).save(tmp_path / "m.npz")
     kin = render_file(
@@ -132,6 +137,7 @@ def test_motion_npz_renders_kinematic_and_tracked(tmp_path):
     assert tracked.ghost
 
 
+@pytest.mark.slow
 def test_ghost_parts_hide_where_the_robot_matches():
     q = short_motion().qpos()[10]
     with video.OffscreenRenderer(64, 48) as r:
@@ -194,6 +200,7 @@ def test_unreadable_inputs_and_bad_outputs_exit_2(monkeypatch, capsys, tmp_path)
     assert not list(tmp_path.glob("*.part.*"))
 
 
+@pytest.mark.slow
 def test_dialogue_is_run_by_the_runner_the_caller_passes(say_recording, tmp_path):
     dialogue = tmp_path / "show.yaml"
     dialogue.write_text("- robot: Hello there.\n")
@@ -217,6 +224,7 @@ def test_dialogue_is_run_by_the_runner_the_caller_passes(say_recording, tmp_path
     assert len(calls) == 1
 
 
+@pytest.mark.slow
 def test_simplified_meshes_keep_their_shape():
     model = video.render_model().model
     base = __import__("control.robot", fromlist=["load_model"]).load_model()

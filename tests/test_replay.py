@@ -17,6 +17,7 @@ def two_second_recording(tmp_path_factory):
     return out, result
 
 
+@pytest.mark.slow
 def test_replay_writes_a_loadable_recording(two_second_recording):
     out, result = two_second_recording
     assert not result.fell
@@ -53,6 +54,7 @@ def _cli(*args, cwd=None):
                           text=True, cwd=cwd, timeout=300)
 
 
+@pytest.mark.slow
 def test_malformed_motion_file_is_one_line_and_exit_2(tmp_path):
     bad = tmp_path / "bad.npz"
     np.savez(bad, fps=50.0, joint_pos=np.zeros((10, 7)))
@@ -63,6 +65,7 @@ def test_malformed_motion_file_is_one_line_and_exit_2(tmp_path):
     assert "Traceback" not in run.stderr
 
 
+@pytest.mark.slow
 def test_unknown_controller_is_exit_2(tmp_path):
     run = _cli("replay", "-o", str(tmp_path / "x.rrd"), "--controller", "magic")
     assert run.returncode == 2

@@ -276,6 +276,7 @@ def _cli(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
     return code, out.out, out.err
 
 
+@pytest.mark.slow
 def test_cli_file_folder_and_bench(tmp_path, monkeypatch, capsys):
     spec = seg_spec()
     clips = tmp_path / "clips"

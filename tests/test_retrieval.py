@@ -94,11 +94,13 @@ ADVERSARIAL = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("text", ADVERSARIAL, ids=range(len(ADVERSARIAL)))
 def test_any_text_gives_valid_labels_or_none(retriever, text):
     assert_valid(retriever, text)
 
 
+@pytest.mark.slow
 def test_long_input_keeps_the_rate_limit(retriever):
     text = ("Thank you so much for everything. Hello! Stop right there. " * 40)[:2000]
     found = assert_valid(retriever, text)
@@ -110,6 +112,7 @@ def test_long_input_keeps_the_rate_limit(retriever):
     assert all(b - a >= retriever.config.min_gap_s for a, b in itertools.pairwise(times))
 
 
+@pytest.mark.slow
 def test_empty_text_has_no_clauses_and_no_ranking(retriever):
     result = retriever.analyze("")
     assert result.clauses == [] and result.retrievals == [] and result.ranking == []
@@ -122,16 +125,19 @@ def test_empty_text_has_no_clauses_and_no_ranking(retriever):
     ("Stop, you are not allowed to go in there.", "PALM HALT"),
     ("Our profits keep going up every quarter.", "HANDS RISE"),
 ])  # fmt: skip
+@pytest.mark.slow
 def test_clear_cases_retrieve_the_right_builtin_label(retriever, text, label):
     found = assert_valid(retriever, text)
     assert [g.label for g in found] == [label]
     assert retriever.rank(text)[0][0] == label
 
 
+@pytest.mark.slow
 def test_neutral_statement_gets_no_gesture(retriever):
     assert assert_valid(retriever, "The invoice was sent to the accounting office on Monday.") == []
 
 
+@pytest.mark.slow
 def test_anchor_word_and_its_time_come_from_the_word_timings(retriever):
     text = "We did it, we won the championship!"
     words = spoken(text, 0.4)
@@ -142,6 +148,7 @@ def test_anchor_word_and_its_time_come_from_the_word_timings(retriever):
     assert g.time == pytest.approx(words[g.anchor_index].stress_time)
 
 
+@pytest.mark.slow
 def test_word_timings_rewritten_by_the_voice_still_align(retriever):
     # TTS says numbers as words: the anchor must still land on the right spoken word.
     text = "At 5 pm, thank you all for coming."
@@ -153,6 +160,7 @@ def test_word_timings_rewritten_by_the_voice_still_align(retriever):
 # ----------------------------------------------------------------------------- monotony
 
 
+@pytest.mark.slow
 def test_same_idea_twice_in_a_turn_gives_one_gesture(retriever):
     text = ("Thank you for all your help with the move last weekend. "
             "I am really grateful for everything you did for us.")  # fmt: skip
@@ -162,6 +170,7 @@ def test_same_idea_twice_in_a_turn_gives_one_gesture(retriever):
     assert sorted(c.reason for c in result.clauses) == ["chosen", "repeat"]
 
 
+@pytest.mark.slow
 def test_a_deliberate_repeat_keeps_both_gestures(retriever):
     text = ("Thank you. We planted the roses along the fence at the back of the garden last "
             "spring. Thank you.")  # fmt: skip
@@ -169,6 +178,7 @@ def test_a_deliberate_repeat_keeps_both_gestures(retriever):
     assert [g.label for g in found].count("ARM GRATITUDE") == 2
 
 
+@pytest.mark.slow
 def test_rate_limit_follows_the_pace_of_speech(retriever):
     text = "Hello! Thank you! Stop! Calm down! Come here! We won!"
     cfg = retriever.config
@@ -182,6 +192,7 @@ def test_rate_limit_follows_the_pace_of_speech(retriever):
     assert len({g.label for g in slow}) == len(slow)  # different ideas, different gestures
 
 
+@pytest.mark.slow
 def test_clips_of_a_label_take_turns(library, cache_dir):
     wave = library.get("HAND WAVE")
     extra = replace(wave, name="HAND_WAVE-2")
@@ -194,6 +205,7 @@ def test_clips_of_a_label_take_turns(library, cache_dir):
 # ----------------------------------------------------------------------------- any library
 
 
+@pytest.mark.slow
 def test_works_with_another_library_and_caches_next_to_it(library, cache_dir, tmp_path,
                                                           monkeypatch):  # fmt: skip
     base = {e.label: e for e in library}
@@ -217,6 +229,7 @@ def test_works_with_another_library_and_caches_next_to_it(library, cache_dir, tm
     assert again.index.vectors.shape == r.index.vectors.shape
 
 
+@pytest.mark.slow
 def test_nothing_is_written_into_the_source_tree(retriever, cache_dir):
     assert not (BUILTIN_LIBRARY / R.CACHE_FILE).exists()
     assert list(cache_dir.glob("retrieval-*.npz"))
@@ -251,6 +264,7 @@ def test_llm_stage_needs_its_model_path():
         R.RetrievalConfig(llm=True)
 
 
+@pytest.mark.slow
 def test_llm_stage_stays_valid_under_prompt_injection(library, cache_dir):
     from agent.app.llm import default_model_path
 
@@ -267,6 +281,7 @@ def _norm(text: str) -> str:
     return " ".join(re.findall(r"[a-z0-9']+", text.lower()))
 
 
+@pytest.mark.slow
 def test_labelled_set_is_big_valid_and_not_copied_from_the_library(library):
     cases = R.load_cases(None, library.labels)
     assert len(cases) >= 120
@@ -311,6 +326,7 @@ def test_metrics_follow_their_definitions():
     assert m["ms_per_case"] == pytest.approx(10.0)
 
 
+@pytest.mark.slow
 def test_retrieve_command_prints_the_shortlist_and_choice(retriever):
     import typer
     from typer.testing import CliRunner

@@ -52,6 +52,7 @@ def test_encode_decode_keeps_shapes_for_any_length(clips, frames):
     assert out.num_frames == frames and out.joint_pos.shape == (frames, 29)
 
 
+@pytest.mark.slow
 def test_tiny_model_overfits_one_clip_and_levels_refine_it(tmp_path, clips):
     torch.manual_seed(0)
     one = [clips[1]]
@@ -230,6 +231,7 @@ def test_chunk_seams_do_not_change_the_output(clips):
     assert np.allclose(a, b, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_resuming_with_other_settings_is_refused(tmp_path, clips):
     from dataclasses import replace
 

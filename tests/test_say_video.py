@@ -1,3 +1,5 @@
+import pytest
+
 """`g1talk say --video`: the recording and an MP4 with the speech; a bad -o is one line."""
 
 import subprocess
@@ -9,6 +11,7 @@ from agent.cli.main import app
 from agent.media import probe_mp4, read_recording, sheet_layout
 
 
+@pytest.mark.slow
 def test_say_writes_a_recording_and_a_video_with_sound(tmp_path):
     out, video = tmp_path / "hi.rrd", tmp_path / "hi.mp4"
     result = CliRunner().invoke(app, ["say", "Hi, I am G1.", "-o", str(out), "--video",
@@ -22,6 +25,7 @@ def test_say_writes_a_recording_and_a_video_with_sound(tmp_path):
     assert abs(info.frames / info.fps - t_end) < 0.1  # the whole recording, at 25 frames/s
 
 
+@pytest.mark.slow
 def test_say_with_a_bad_out_is_one_line_exit_2(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "agent.cli", "say", "Hello", "-o",
                           str(tmp_path / "no" / "x.rrd")], capture_output=True, text=True,
@@ -30,6 +34,7 @@ def test_say_with_a_bad_out_is_one_line_exit_2(tmp_path):
     assert len(bad.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_render_runs_a_dialogue_file_through_the_agent(tmp_path):
     from PIL import Image
 

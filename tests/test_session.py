@@ -60,6 +60,7 @@ def test_bundled_demo_mixes_user_and_robot_turns():
     assert 3 <= len(d.turns) <= 4 and {t.role for t in d.turns} == {"user", "robot"}
 
 
+@pytest.mark.slow
 def test_cli_run_with_a_bad_dialogue_is_one_line_exit_2(tmp_path):
     import subprocess
     import sys
@@ -100,6 +101,7 @@ def test_reply_streamer_drops_a_sentence_cut_by_the_token_limit():
 # ----------------------------------------------------------------------------- the pipeline
 
 
+@pytest.mark.slow
 def test_two_turn_dialogue_makes_a_consistent_recording(tmp_path, synthesizer):
     path = tmp_path / "two.yaml"
     # The gesture's word comes late enough in its phrase for the preparation (a gesture on a
@@ -152,6 +154,7 @@ def test_two_turn_dialogue_makes_a_consistent_recording(tmp_path, synthesizer):
     assert np.all(np.isfinite(err))
 
 
+@pytest.mark.slow
 def test_a_fall_is_logged_and_the_session_goes_on(tmp_path, synthesizer):
     out = tmp_path / "fall.rrd"
     with Session(BASELINE, out, synthesizer=synthesizer) as s:
@@ -165,6 +168,7 @@ def test_a_fall_is_logged_and_the_session_goes_on(tmp_path, synthesizer):
     assert len(read_recording(out, "audio").audio("/audio")) == 1
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_a_turn_leaves_a_finalized_recording(tmp_path, synthesizer):
     out = tmp_path / "interrupted.rrd"
 
@@ -181,6 +185,7 @@ def test_ctrl_c_during_a_turn_leaves_a_finalized_recording(tmp_path, synthesizer
     assert len(t) > 0
 
 
+@pytest.mark.slow
 def test_no_audio_device_does_not_crash_real_time_mode(tmp_path, synthesizer, monkeypatch):
     import agent.speech.audio_out as playback
 

@@ -19,6 +19,9 @@ from gesture.synthesize import (
 
 FPS = 50.0
 
+# Every test here loads the retriever, the tokenizer and the Motion-GPT (seconds each).
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def library():
@@ -100,6 +103,7 @@ def test_fusion_keeps_the_stroke_where_it_was_put(library, tokenizer, stroke_tim
     assert piece.stroke_rmse[0] < 0.15
 
 
+@pytest.mark.slow
 def test_streamed_turn_is_continuous_within_limits_and_speed(synth, speech):
     turn = synth.turn()
     pieces = [turn.add(chunk) for chunk in speech]

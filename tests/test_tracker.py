@@ -140,6 +140,7 @@ def test_missing_or_bad_checkpoint_is_a_user_error(tmp_path):
         load_checkpoint(bad)
 
 
+@pytest.mark.slow
 def test_environments_are_deterministic_per_seed(clips):
     def run(seed):
         envs = TrackingEnvs(clips, num_envs=4, seed=seed, nthread=1, model_pool=2)
@@ -215,6 +216,7 @@ class ToyTracking:
         self.steps[ended] = 0
 
 
+@pytest.mark.slow
 def test_ppo_improves_return_on_a_toy_tracking_task(tmp_path):
     torch.manual_seed(0)
     cfg = TrainConfig(num_envs=64, steps_per_iter=40, total_samples=64 * 40 * 12, lr=3e-3,
@@ -248,6 +250,7 @@ def _tiny_toy_config(iterations: int) -> TrainConfig:
                                            action_dim=1))  # fmt: skip
 
 
+@pytest.mark.slow
 def test_training_resumes_from_its_checkpoint_and_log(tmp_path):
     import json
 
@@ -287,6 +290,7 @@ def test_exploration_std_is_capped_by_its_schedule(tmp_path):
     assert torch.exp(trainer.model.log_std).max().item() == pytest.approx(0.5)
 
 
+@pytest.mark.slow
 def test_ctrl_c_finishes_the_iteration_saves_and_resumes_there(tmp_path):
     import json
     import os
@@ -406,6 +410,7 @@ def test_training_keeps_the_resumed_networks_settings_unless_told(tmp_path):
     assert policy_to_train(tmp_path / "new.safetensors") == PolicyConfig()
 
 
+@pytest.mark.slow
 def test_track_records_the_clip_and_names_a_self_contact(tmp_path, monkeypatch, capsys):
     import sys
 
@@ -467,6 +472,7 @@ def test_bench_summary_without_baseline_runs_reports_the_policy_only():
     assert not [k for k in m if "baseline" in k or "both_upright" in k]
 
 
+@pytest.mark.slow
 def test_bench_tracker_scores_a_users_clips_policy_only(tmp_path, monkeypatch, capsys):
     import json
     import sys
@@ -501,6 +507,7 @@ def test_bench_tracker_scores_a_users_clips_policy_only(tmp_path, monkeypatch, c
         assert exit_.value.code == 2 and says in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_policy_only_pushes_the_policy_as_the_full_benchmark_does(monkeypatch):
     from types import SimpleNamespace
 

@@ -222,6 +222,7 @@ def test_wav_and_words_json(voice: T.TTS, tmp_path: Path) -> None:
         T.write_wav(tmp_path / "no" / "such" / "x.wav", utt.audio, utt.sample_rate)
 
 
+@pytest.mark.slow
 def test_speak_and_features_commands(voice: T.TTS, tmp_path: Path) -> None:
     import typer
     from typer.testing import CliRunner
