@@ -2,7 +2,7 @@
 
 Conventions: quaternions are wxyz (MuJoCo's order) and unit length; rotation matrices act on
 column vectors; Euler angles are intrinsic, in an axis-order string such as "ZXY" (BVH's channel
-order). `tests/test_rotations.py` checks every function against `scipy.spatial.transform`; the
+order). `tests/control/test_rotations.py` checks every function against `scipy.spatial.transform`; the
 functions here stay hand-written because they are called per frame in tight loops, where scipy's
 object construction costs more than the maths.
 """

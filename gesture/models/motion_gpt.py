@@ -40,7 +40,7 @@ cache, the kept inputs, the last codes and the generator between calls: a piece 
 motion from where the previous one ended. A piece cannot hear the next one, so its last
 `lookahead` steps look ahead into its own last step repeated (sentence ends are pauses); split
 at a multiple of 4 frames, a stream gives the one-shot codes exactly up to `lookahead` steps
-before the seam and continues smoothly after it (tests/test_motion_gpt.py bounds the seam).
+before the seam and continues smoothly after it (tests/gesture/test_motion_gpt.py bounds the seam).
 Other piece lengths are padded to whole token steps (ceil(T/4) steps per piece).
 """
 
@@ -268,7 +268,7 @@ class MotionGPT(nn.Module):
 # At batch one a token step is ~60 tiny matrix-vector products, where torch's per-call overhead
 # costs more than the arithmetic (measured: 11 ms a step, 7x real time on a loaded core). The
 # step therefore runs in numpy on a copy of the weights, and so does the cache rebuild when the
-# window slides (one batched pass every `window - keep` steps). tests/test_motion_gpt.py checks
+# window slides (one batched pass every `window - keep` steps). tests/gesture/test_motion_gpt.py checks
 # that both give the torch model's logits.
 
 

@@ -15,7 +15,7 @@ import typer
 
 from agent.cli import main as cli
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LONG_LINE = ("Hello there! Let me give you a friendly wave. " * 2
              + "I can talk for a long time, and I will keep talking while you listen. " * 6)
 
