@@ -84,24 +84,22 @@ class ReferenceStream:
         return q
 
     def joint_vel(self, k: int) -> np.ndarray:
-        k = self._clamp(k)
-        if self.end - self._first < 2:
-            return np.zeros(QPOS_DIM - 7)
-        if k == self._first:
-            return (self._joints(k + 1) - self._joints(k)) / self.dt
-        if k == self.end - 1:
-            return (self._joints(k) - self._joints(k - 1)) / self.dt
-        return (self._joints(k + 1) - self._joints(k - 1)) / (2.0 * self.dt)
+        return self._gradient(self._joints, k)
 
     def joint_acc(self, k: int) -> np.ndarray:
+        return self._gradient(self.joint_vel, k)
+
+    def _gradient(self, f, k: int) -> np.ndarray:
+        """numpy.gradient of f over the stream at frame k: central inside, one-sided at the
+        stream's first and last frame."""
         k = self._clamp(k)
         if self.end - self._first < 2:
             return np.zeros(QPOS_DIM - 7)
         if k == self._first:
-            return (self.joint_vel(k + 1) - self.joint_vel(k)) / self.dt
+            return (f(k + 1) - f(k)) / self.dt
         if k == self.end - 1:
-            return (self.joint_vel(k) - self.joint_vel(k - 1)) / self.dt
-        return (self.joint_vel(k + 1) - self.joint_vel(k - 1)) / (2.0 * self.dt)
+            return (f(k) - f(k - 1)) / self.dt
+        return (f(k + 1) - f(k - 1)) / (2.0 * self.dt)
 
     def frame(self, k: int, root_offset: np.ndarray | None = None) -> ReferenceFrame:
         """The controllers' ReferenceFrame at global frame k."""
