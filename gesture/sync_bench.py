@@ -59,9 +59,11 @@ def sync_turn_texts(n: int, seed: int = 0) -> list[str]:
 
 
 def run_sync_bench(config: SyncBenchConfig, speak: Callable[[str], Iterable],
-                   progress: Callable[[list[str]], Iterable[str]] = iter) -> dict:  # fmt: skip
+                   progress: Callable[[list[str]], Iterable[str]] = iter,
+                   signed_offsets: list[float] | None = None) -> dict:  # fmt: skip
     """The benchmark's metrics; `speak(text)` gives the phrases (SpeechChunk) of a text,
-    `progress` wraps the list of turn texts (a progress bar)."""
+    `progress` wraps the list of turn texts (a progress bar); `signed_offsets`, when given,
+    receives every gesture's found stroke minus its syllable (ms)."""
     torch.set_num_threads(1)
     synth = sync_synthesizer(config)
     offsets, signed, rmses, modes, speeds = [], [], [], [], []
@@ -90,6 +92,8 @@ def run_sync_bench(config: SyncBenchConfig, speak: Callable[[str], Iterable],
                 clip = p.clip_joints(t[stroke])[:, list(ARM_JOINTS)]
                 rmses.append(float(np.sqrt(np.mean((arms[stroke] - clip) ** 2))))
     off = np.array(offsets) if offsets else np.zeros(1)
+    if signed_offsets is not None:
+        signed_offsets.extend(signed)
     return {
         "turns": config.turns,
         "gestures": len(offsets),
@@ -103,3 +107,25 @@ def run_sync_bench(config: SyncBenchConfig, speak: Callable[[str], Iterable],
         "beats": synth.beats,
         "fusion": {"floor": config.floor, "peak": config.peak},
     }
+
+
+def plot_stroke_offsets(signed_ms: list[float], metrics: dict, path: Path) -> Path:
+    """Histogram of found stroke minus stressed syllable (ms), the +-80 ms target shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ax.axvspan(-80, 80, color="tab:green", alpha=0.12, label="|offset| <= 80 ms (target mean)")
+    ax.hist(signed_ms, bins=np.arange(-300, 301, 20), color="tab:blue")
+    ax.axvline(0, color="k", lw=0.8)
+    ax.set_xlabel("stroke found in the motion - stressed syllable (ms); negative: the stroke leads")
+    ax.set_ylabel("gestures")
+    ax.set_title(f"{metrics['gestures']} gestures in {metrics['turns']} turns: |offset| mean "
+                 f"{metrics['offset_ms_mean']} ms, p95 {metrics['offset_ms_p95']} ms")
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -110,12 +110,13 @@ def write_replies(path: Path, bench: TurnBench) -> None:
 
 
 def run_soak_bench(config: SessionConfig, turns: int, report: Callable[[str], None] = print,
-                   every: int = 10, on_turn: Callable[[int], None] | None = None
-                   ) -> dict:  # fmt: skip
+                   every: int = 10, on_turn: Callable[[int], None] | None = None,
+                   rss_per_turn: list[float] | None = None) -> dict:  # fmt: skip
     """`turns` LLM turns in one session: errors, falls and the process's memory over them.
 
     `report` gets a turn's error, and a progress line every `every` turns (0: none);
-    `on_turn(k)` is called after each turn."""
+    `on_turn(k)` is called after each turn; `rss_per_turn`, when given, receives the
+    process's resident memory (MB) after each turn."""
     if turns < 2:
         raise SessionError("--turns must be at least 2")
     msgs = load_bench_messages()
@@ -138,6 +139,8 @@ def run_soak_bench(config: SessionConfig, turns: int, report: Callable[[str], No
                     report(f"{k + 1} turns, rss {rss[-1]:.0f} MB, {session.falls} falls")
             falls = session.falls
             session_s = session.time
+    if rss_per_turn is not None:
+        rss_per_turn.extend(rss)
     return {
         "turns": turns,
         "errors": errors,
@@ -149,3 +152,23 @@ def run_soak_bench(config: SessionConfig, turns: int, report: Callable[[str], No
         "session_s": round(session_s, 1),
         "wall_s": round(time.perf_counter() - t0, 1),
     }
+
+
+def plot_soak(rss_mb: list[float], metrics: dict, path: Path) -> Path:
+    """Resident memory after each turn of a soak run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ax.plot(range(1, len(rss_mb) + 1), rss_mb, lw=1.2)
+    ax.set_xlabel("turn")
+    ax.set_ylabel("resident memory (MB)")
+    ax.set_title(f"{metrics['turns']} turns: growth {metrics['rss_growth_mb']} MB, "
+                 f"{metrics['errors']} errors, {metrics['falls']} falls")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -112,6 +112,8 @@ def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
         peak: float = typer.Option(1.0, "--peak", help="Fusion weight through the stroke."),
         seed: int = typer.Option(0, "--seed", help="Seeds the turn texts and the beats."),
         as_json: bool = typer.Option(False, "--json", help="Print the JSON metrics line."),
+        plot: Path | None = typer.Option(None, "--plot", help="Also draw the stroke-offset "
+                                         "histogram (PNG)."),
     ) -> None:
         """Stroke timing against the anchor words' prominent syllables over synthesized turns."""
         from rich.progress import track
@@ -120,6 +122,11 @@ def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
         from gesture.sync_bench import SyncBenchConfig, run_sync_bench
 
         config = SyncBenchConfig(turns, library, beats, floor, peak, seed)
+        signed: list[float] = []
         metrics = run_sync_bench(config, get_tts().stream, lambda texts: track(
-            texts, description="sync turns", console=console))
+            texts, description="sync turns", console=console), signed)
+        if plot is not None:
+            from gesture.sync_bench import plot_stroke_offsets
+
+            console.print(f"plot -> {plot_stroke_offsets(signed, metrics, plot)}")
         print_metrics(console, metrics, as_json)

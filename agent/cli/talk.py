@@ -375,15 +375,19 @@ def bench_soak(
     turns: int = typer.Option(100, "--turns", help="How many turns."),
     model: str | None = _MODEL,
     controller: str = _CONTROLLER,
+    plot: Path | None = typer.Option(None, "--plot", help="Also draw memory per turn (PNG)."),
 ) -> None:
     """Many turns in one session (LLM turns on the bench messages): errors, falls, memory."""
-    from agent.app.bench import run_soak_bench
+    from agent.app.bench import plot_soak, run_soak_bench
 
     config = _config(controller, model, None, None, False)
+    rss: list[float] = []
     with Progress(console=console) as bar:
         task = bar.add_task("turns", total=turns)
         metrics = run_soak_bench(config, turns, report=console.print, every=0 if json_out else 10,
-                                 on_turn=lambda k: bar.advance(task))
+                                 on_turn=lambda k: bar.advance(task), rss_per_turn=rss)
+    if plot is not None:
+        console.print(f"plot -> {plot_soak(rss, metrics, plot)}")
     print_metrics(console, metrics, json_out)
 
 
