@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 from importlib import resources
 from pathlib import Path
 
@@ -72,7 +73,13 @@ _REALTIME = typer.Option(False, "--realtime/--offline",
 
 
 class _Printer:
-    """Turn callbacks that show a turn in the terminal."""
+    """Turn callbacks that show a turn in the terminal, one part per line.
+
+    The reply streams on its own line as the LLM writes it; gesture notes and events that
+    arrive meanwhile wait until that line is finished; then come the notes and the turn's
+    stats, and the prompt starts on a clean line. The reply is printed again only where the
+    spoken text differs from what streamed (the cleaning of markup, numbers, extra sentences).
+    """
 
     def __init__(self, stream_tokens: bool = False):
         from agent.app.session import TurnCallbacks
@@ -83,27 +90,44 @@ class _Printer:
             on_gesture=self._gesture,
             on_event=self._event,
         )
-        self._streamed = False
+        self._lock = threading.Lock()  # tokens come from the text thread, notes from the main
+        self._streamed = ""
+        self._notes: list[str] = []
 
     def _token(self, piece: str) -> None:
-        if not self._streamed:
-            console.print("[dim]G1 (thinking):[/] ", end="")
-            self._streamed = True
-        console.print(f"[dim]{piece}[/]", end="", soft_wrap=True, highlight=False)
+        with self._lock:
+            if not self._streamed:
+                console.print("[bold green]G1:[/] ", end="", highlight=False)
+                piece = piece.lstrip()
+            self._streamed += piece
+            console.print(piece, end="", soft_wrap=True, highlight=False, markup=False)
+
+    def _note(self, line: str) -> None:
+        with self._lock:
+            if self._streamed:
+                self._notes.append(line)
+            else:
+                console.print(line, highlight=False)
 
     def _gesture(self, t: float, ev) -> None:
-        console.print(f"  [cyan]gesture[/] {ev.label} on '{ev.anchor_word}' at {t:.2f} s",
-                      highlight=False)  # fmt: skip
+        self._note(f"  [cyan]gesture[/] {ev.label} on '{ev.anchor_word}' at {t:.2f} s")
 
     def _event(self, t: float, kind: str, text: str) -> None:
-        console.print(f"  [yellow]{kind}[/] at {t:.2f} s: {text}", highlight=False)
+        self._note(f"  [yellow]{kind}[/] at {t:.2f} s: {text}")
 
     def turn(self, result) -> None:
-        if self._streamed:
-            console.print()
-            self._streamed = False
-        who = "G1" if result.role == "user" else "G1 (scripted)"
-        console.print(f"[bold green]{who}:[/] {result.reply}", highlight=False)
+        with self._lock:
+            streamed, notes = self._streamed, self._notes
+            self._streamed, self._notes = "", []
+        if streamed:
+            console.print()  # end the streamed reply's line
+            if " ".join(streamed.split()) != result.reply:
+                console.print(f"  [dim]said:[/] {result.reply}", highlight=False)
+        else:
+            who = "G1" if result.role == "user" else "G1 (scripted)"
+            console.print(f"[bold green]{who}:[/] {result.reply}", highlight=False)
+        for line in notes:
+            console.print(line, highlight=False)
         console.print(f"  [dim]{result.speech_s:.1f} s of speech in {result.wall_s:.1f} s, "
                       f"{len(result.gestures)} gestures, {result.falls} falls[/]")  # fmt: skip
 

@@ -44,3 +44,30 @@ def test_view_of_a_bad_file_is_one_line_exit_2(tmp_path):
                           capture_output=True, text=True, timeout=120)  # fmt: skip
     assert view.returncode == 2 and "not a readable rerun recording" in view.stderr
     assert len(view.stderr.strip().splitlines()) == 1
+
+
+def test_chat_screen_keeps_the_reply_on_its_own_line(monkeypatch):
+    """Tokens stream on the reply's line; a gesture noted meanwhile waits below it; the reply is
+    not printed twice when it was spoken as streamed."""
+    import io
+    from types import SimpleNamespace
+
+    from rich.console import Console
+
+    from agent.cli import talk
+
+    out = io.StringIO()
+    monkeypatch.setattr(talk, "console", Console(file=out, width=200, color_system=None))
+    printer = talk._Printer(stream_tokens=True)
+    for piece in (" I am a little", " shy, but"):
+        printer.callbacks.on_token(piece)
+    printer.callbacks.on_gesture(1.7, SimpleNamespace(label="ARMS SELF-EMBRACE", anchor_word="shy"))
+    printer.callbacks.on_token(" I like to meet new people.")
+    reply = "I am a little shy, but I like to meet new people."
+    printer.turn(SimpleNamespace(role="user", reply=reply, speech_s=3.2, wall_s=1.1,
+                                 gestures=[1], falls=0))  # fmt: skip
+    lines = out.getvalue().splitlines()
+    assert lines[0] == f"G1: {reply}"
+    assert lines[1].strip() == "gesture ARMS SELF-EMBRACE on 'shy' at 1.70 s"
+    assert "3.2 s of speech" in lines[2] and len(lines) == 3
+    assert out.getvalue().count(reply) == 1
