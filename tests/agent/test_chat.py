@@ -1,11 +1,10 @@
-import pytest
-
 """`g1talk chat` driven through stdin (in process), and `g1talk view` on a bad file."""
 
 import subprocess
 import sys
 import warnings
 
+import pytest
 from typer.testing import CliRunner
 
 from agent.cli.main import app
@@ -71,3 +70,50 @@ def test_chat_screen_keeps_the_reply_on_its_own_line(monkeypatch):
     assert lines[1].strip() == "gesture ARMS SELF-EMBRACE on 'shy' at 1.70 s"
     assert "3.2 s of speech" in lines[2] and len(lines) == 3
     assert out.getvalue().count(reply) == 1
+
+
+@pytest.mark.slow
+def test_chat_in_a_pseudo_terminal_shows_each_part_on_its_own_line(tmp_path):
+    """A real terminal: the streamed reply is one line, printed once; notes and stats below."""
+    import os
+    import pty
+    import re
+    import select
+    import time
+
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "agent.cli", "chat", "--offline",
+                             "--controller", "baseline", "--record", str(tmp_path / "c.rrd")],
+                            stdin=slave, stdout=slave, stderr=slave, close_fds=True,
+                            env={**os.environ, "COLUMNS": "160", "TERM": "xterm"})  # fmt: skip
+    os.close(slave)
+    screen, sent = b"", False
+    deadline = time.monotonic() + 240
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            ready, _, _ = select.select([master], [], [], 0.5)
+            if ready:
+                try:
+                    screen += os.read(master, 4096)
+                except OSError:
+                    break
+            text = screen.decode(errors="replace")
+            if not sent and "you" in text.lower() and ">" in text.split("\n")[-1]:
+                os.write(master, b"Hi! Can you wave at me?\n")
+                sent = True
+            if sent and "s of speech in" in text:
+                os.write(master, b"/quit\n")
+                sent = "quit"
+    finally:
+        proc.wait(timeout=60)
+        os.close(master)
+    plain = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", screen.decode(errors="replace")).replace("\r", "")
+    lines = [ln for ln in plain.split("\n") if ln.strip()]
+    reply_lines = [ln for ln in lines if ln.startswith("G1:")]
+    assert len(reply_lines) == 1, plain
+    i = lines.index(reply_lines[0])
+    assert "gesture" not in reply_lines[0] and "s of speech in" not in reply_lines[0]
+    after = lines[i + 1:]
+    assert any("s of speech in" in ln for ln in after), plain
+    reply = reply_lines[0][len("G1:"):].strip()
+    assert plain.count(reply) == 1 or any(ln.strip().startswith("said:") for ln in after)

@@ -1,10 +1,9 @@
-import pytest
-
 """`g1talk say --video`: the recording and an MP4 with the speech; a bad -o is one line."""
 
 import subprocess
 import sys
 
+import pytest
 from typer.testing import CliRunner
 
 from agent.cli.main import app
