@@ -73,6 +73,8 @@ class Player:
         self._queue: queue.Queue[tuple[np.ndarray, int] | None] = queue.Queue()
         self._thread: threading.Thread | None = None
         self._error: str | None = None
+        self.chunks_played = 0
+        self.underruns = 0  # writes after which PortAudio reported an output underflow
         self.device = OutputDevice(False, "muted") if mute else output_device()
         if not mute and not self.device.available:
             _report_once(report, f"audio: {self.device.name}; speech is not played")
@@ -120,7 +122,9 @@ class Player:
                     stream = sd.OutputStream(samplerate=sr, channels=1, dtype="float32")
                     stream.start()
                     rate = sr
-                stream.write(audio[:, None])
+                if stream.write(audio[:, None]):
+                    self.underruns += 1
+                self.chunks_played += 1
         except Exception as exc:  # the device vanished mid-play: report, keep the agent going
             self._error = f"audio playback stopped ({exc})"
             _report_once(self._report, f"audio: {self._error}")

@@ -199,3 +199,35 @@ def test_no_audio_device_does_not_crash_real_time_mode(tmp_path, synthesizer, mo
         s.say("Bye.")
     assert r.reply == "Hi." and r.speech_s > 0
     assert len([n for n in notes if n.startswith("audio:")]) == 1
+
+
+@pytest.mark.slow
+def test_real_time_turn_plays_through_an_alsa_null_device(tmp_path):
+    """With PortAudio and an ALSA `null` default device (no sound card needed), a real-time turn
+    plays every phrase through sounddevice, paced on the wall clock, without underruns."""
+    import json
+    import subprocess
+    import sys
+
+    pytest.importorskip("sounddevice", exc_type=OSError)  # needs the PortAudio library
+    (tmp_path / ".asoundrc").write_text("pcm.!default { type null }\n")
+    script = (
+        "import json, time\n"
+        "from agent.app.session import Session, SessionConfig\n"
+        "cfg = SessionConfig(controller='baseline', beats=False, realtime=True)\n"
+        "with Session(cfg, None) as s:\n"
+        "    t0 = time.perf_counter()\n"
+        "    r = s.say('Hello there, I am G one. It is nice to meet you today.')\n"
+        "    s.player.wait()\n"
+        "    wall = time.perf_counter() - t0\n"
+        "    print(json.dumps({'device': s.player.device.available, 'playing': s.player.playing,"
+        " 'chunks': s.player.chunks_played, 'underruns': s.player.underruns,"
+        " 'speech_s': r.speech_s, 'wall_s': wall}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=300, env={**os.environ, "HOME": str(tmp_path)})
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["device"] and got["playing"] and got["chunks"] >= 2
+    assert got["underruns"] == 0
+    assert got["wall_s"] >= 0.9 * got["speech_s"], "real-time pacing"
