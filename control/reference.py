@@ -93,9 +93,9 @@ class ReferenceStream:
         """numpy.gradient of f over the stream at frame k: central inside, one-sided at the
         stream's first and last frame."""
         k = self._clamp(k)
-        if self.end - self._first < 2:
+        if self.end < 2:
             return np.zeros(QPOS_DIM - 7)
-        if k == self._first:
+        if k == 0:  # the stream's true start (after a trim, k >= the first row held > 0)
             return (f(k + 1) - f(k)) / self.dt
         if k == self.end - 1:
             return (f(k) - f(k - 1)) / self.dt
@@ -118,15 +118,6 @@ class ReferenceStream:
         if drop > 0:
             self._rows = self._rows[drop:]
             self._base += drop
-            self._trimmed = True
-
-    # The first frame whose one-sided difference is the stream's edge (the true start); after a
-    # trim the first row held is only there for its neighbour's central difference.
-    _trimmed = False
-
-    @property
-    def _first(self) -> int:
-        return -1 if self._trimmed else 0
 
     def _clamp(self, k: int) -> int:
         return min(max(k, self._base), self.end - 1)

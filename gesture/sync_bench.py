@@ -35,6 +35,12 @@ from gesture.retrieval import load_cases
 from gesture.synthesize import GestureSynthesizer, SynthesisConfig, concat_motions
 
 
+@dataclass
+class SyncBenchResult:
+    metrics: dict
+    signed_offsets_ms: list[float]  # each gesture's found stroke minus its syllable
+
+
 @dataclass(frozen=True)
 class SyncBenchConfig:
     turns: int = 30
@@ -59,11 +65,10 @@ def sync_turn_texts(n: int, seed: int = 0) -> list[str]:
 
 
 def run_sync_bench(config: SyncBenchConfig, speak: Callable[[str], Iterable],
-                   progress: Callable[[list[str]], Iterable[str]] = iter,
-                   signed_offsets: list[float] | None = None) -> dict:  # fmt: skip
-    """The benchmark's metrics; `speak(text)` gives the phrases (SpeechChunk) of a text,
-    `progress` wraps the list of turn texts (a progress bar); `signed_offsets`, when given,
-    receives every gesture's found stroke minus its syllable (ms)."""
+                   progress: Callable[[list[str]], Iterable[str]] = iter
+                   ) -> SyncBenchResult:  # fmt: skip
+    """The benchmark; `speak(text)` gives the phrases (SpeechChunk) of a text, `progress` wraps
+    the list of turn texts (a progress bar)."""
     torch.set_num_threads(1)
     synth = sync_synthesizer(config)
     offsets, signed, rmses, modes, speeds = [], [], [], [], []
@@ -92,9 +97,7 @@ def run_sync_bench(config: SyncBenchConfig, speak: Callable[[str], Iterable],
                 clip = p.clip_joints(t[stroke])[:, list(ARM_JOINTS)]
                 rmses.append(float(np.sqrt(np.mean((arms[stroke] - clip) ** 2))))
     off = np.array(offsets) if offsets else np.zeros(1)
-    if signed_offsets is not None:
-        signed_offsets.extend(signed)
-    return {
+    return SyncBenchResult({
         "turns": config.turns,
         "gestures": len(offsets),
         "offset_ms_mean": round(float(off.mean()), 1),
@@ -106,7 +109,7 @@ def run_sync_bench(config: SyncBenchConfig, speak: Callable[[str], Iterable],
         "synth_rtf": round(speech_s / max(synth_s, 1e-9), 2),
         "beats": synth.beats,
         "fusion": {"floor": config.floor, "peak": config.peak},
-    }
+    }, signed)
 
 
 def plot_stroke_offsets(signed_ms: list[float], metrics: dict, path: Path) -> Path:

@@ -109,14 +109,19 @@ def write_replies(path: Path, bench: TurnBench) -> None:
                                 "ok": reply_ok(r.reply), "relevance": round(c, 3)}) + "\n")
 
 
+@dataclass
+class SoakBench:
+    metrics: dict
+    rss_mb: list[float]  # the process's resident memory after each turn
+
+
 def run_soak_bench(config: SessionConfig, turns: int, report: Callable[[str], None] = print,
-                   every: int = 10, on_turn: Callable[[int], None] | None = None,
-                   rss_per_turn: list[float] | None = None) -> dict:  # fmt: skip
+                   every: int = 10, on_turn: Callable[[int], None] | None = None
+                   ) -> SoakBench:  # fmt: skip
     """`turns` LLM turns in one session: errors, falls and the process's memory over them.
 
     `report` gets a turn's error, and a progress line every `every` turns (0: none);
-    `on_turn(k)` is called after each turn; `rss_per_turn`, when given, receives the
-    process's resident memory (MB) after each turn."""
+    `on_turn(k)` is called after each turn."""
     if turns < 2:
         raise SessionError("--turns must be at least 2")
     msgs = load_bench_messages()
@@ -139,9 +144,7 @@ def run_soak_bench(config: SessionConfig, turns: int, report: Callable[[str], No
                     report(f"{k + 1} turns, rss {rss[-1]:.0f} MB, {session.falls} falls")
             falls = session.falls
             session_s = session.time
-    if rss_per_turn is not None:
-        rss_per_turn.extend(rss)
-    return {
+    return SoakBench({
         "turns": turns,
         "errors": errors,
         "falls": falls,
@@ -151,7 +154,7 @@ def run_soak_bench(config: SessionConfig, turns: int, report: Callable[[str], No
         "rss_every_10_turns_mb": [round(x, 1) for x in rss[9::10]],
         "session_s": round(session_s, 1),
         "wall_s": round(time.perf_counter() - t0, 1),
-    }
+    }, rss)
 
 
 def plot_soak(rss_mb: list[float], metrics: dict, path: Path) -> Path:

@@ -122,11 +122,11 @@ def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:
         from gesture.sync_bench import SyncBenchConfig, run_sync_bench
 
         config = SyncBenchConfig(turns, library, beats, floor, peak, seed)
-        signed: list[float] = []
-        metrics = run_sync_bench(config, get_tts().stream, lambda texts: track(
-            texts, description="sync turns", console=console), signed)
+        result = run_sync_bench(config, get_tts().stream, lambda texts: track(
+            texts, description="sync turns", console=console))
         if plot is not None:
             from gesture.sync_bench import plot_stroke_offsets
 
-            console.print(f"plot -> {plot_stroke_offsets(signed, metrics, plot)}")
-        print_metrics(console, metrics, as_json)
+            path = plot_stroke_offsets(result.signed_offsets_ms, result.metrics, plot)
+            console.print(f"plot -> {path}")
+        print_metrics(console, result.metrics, as_json)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
@@ -12,18 +13,11 @@ from rich.table import Table
 
 from agent.cli.output import print_metrics
 from control.controllers import CONTROLLERS
-from gesture.library import (
-    BUILTIN_VALIDATION,
-    GestureLibrary,
-    LibraryError,
-    LibraryReport,
-    ValidationOptions,
-    add_clip,
-    check_import_target,
-    load_library,
-    plan_seg_import,
-)
-from gesture.library import import_seg as run_import
+
+# gesture.library (and through it the retargeting IK) loads with the command that uses it, so
+# every other g1talk command starts without it.
+if TYPE_CHECKING:
+    from gesture.library import GestureLibrary, LibraryReport, ValidationOptions
 
 console = Console(stderr=True)
 library_app = typer.Typer(
@@ -36,6 +30,8 @@ _LIBRARY_HELP = "Gesture library directory (default: the built-in G1 library)."
 
 def _options(library: Path | None, simulate: bool, controller: str) -> ValidationOptions:
     """The built-in library is held to its authoring rules too (home pose, 1.2-4 s)."""
+    from gesture.library import BUILTIN_VALIDATION, LibraryError, ValidationOptions
+
     if controller not in CONTROLLERS:
         raise LibraryError(f"--controller must be one of {', '.join(CONTROLLERS)}")
     if library is None:
@@ -54,6 +50,8 @@ def _validate(lib: GestureLibrary, options: ValidationOptions) -> LibraryReport:
 
 def list_gestures(library: Path | None = typer.Option(None, "--library", help=_LIBRARY_HELP)):
     """List the gestures of a library."""
+    from gesture.library import load_library
+
     lib = load_library(library)
     table = Table(title=f"{len(lib)} gestures, {len(lib.labels)} labels "
                   f"({lib.root or 'built-in'})", show_lines=False)  # fmt: skip
@@ -77,6 +75,8 @@ def show(
     controller: str = typer.Option("baseline", help=f"One of {', '.join(CONTROLLERS)}."),
 ):
     """Show one gesture's metadata; with -o, replay it in the sim into a rerun recording."""
+    from gesture.library import load_library
+
     lib = load_library(library)
     e = lib.get(label)
     others = [x.name for x in lib.lookup(e.label) if x.name != e.name]
@@ -108,6 +108,8 @@ def validate(
     controller: str = typer.Option("baseline", help=f"One of {', '.join(CONTROLLERS)}."),
 ):
     """Check every clip: joint limits (5 % margin), self-collision, phases, falls in the sim."""
+    from gesture.library import load_library
+
     lib = load_library(directory)
     report = _validate(lib, _options(directory, simulate, controller))
     bad = [r for r in report.entries if not r.ok]
@@ -134,6 +136,8 @@ def add(
     source: str = typer.Option("", help="Copyright source (default: the file name)."),
 ):
     """Add one clip to a library directory, with its phases detected automatically."""
+    from gesture.library import add_clip
+
     with console.status(f"adding {clip.name}"):
         e = add_clip(out, clip, label, meaning, description=description, example=example,
                      tags=tags.split(","), source=source)  # fmt: skip
@@ -149,6 +153,9 @@ def import_seg(
     skip_bad: bool = typer.Option(False, "--skip-bad", help="Leave out BVH files that fail."),
 ):
     """Retarget a SeG dataset you downloaded yourself into a gesture library directory."""
+    from gesture.library import check_import_target, plan_seg_import
+    from gesture.library import import_seg as run_import
+
     check_import_target(out)  # refuse the source tree before any work
     plan = plan_seg_import(seg_dir)  # and read the sheet: row errors before any retargeting
     console.print(f"{len(plan.rows)} labels, {plan.num_clips} clips to retarget "
@@ -181,6 +188,8 @@ def bench_library(
     controller: str = typer.Option("baseline", help=f"One of {', '.join(CONTROLLERS)}."),
 ):
     """Validate every clip (limits, self-collision, sim rollout) and report library metrics."""
+    from gesture.library import load_library
+
     lib = load_library(library)
     report = _validate(lib, _options(library, True, controller))
     metrics = report.metrics()

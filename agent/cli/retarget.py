@@ -74,7 +74,7 @@ def _job(src: str, dst: str, config: RetargetConfig, csv: bool) -> _Done:
 
 
 def _table(done: list[_Done], title: str) -> Table:
-    from gesture.mocap.bench import METRIC_KEYS as _METRIC_KEYS
+    from gesture.mocap.bench import METRIC_KEYS, mean_metrics
 
     table = Table(title=title)
     for col in ("clip", "preset", "frames", "slide mm", "pen. mm", "self-coll %", "limits",
@@ -87,18 +87,12 @@ def _table(done: list[_Done], title: str) -> Table:
             continue
         m = d.metrics
         table.add_row(Path(d.source).name, d.preset, str(d.frames),
-                      *(f"{m[k]:g}" for k in _METRIC_KEYS))  # fmt: skip
+                      *(f"{m[k]:g}" for k in METRIC_KEYS))  # fmt: skip
     if len(ok) > 1:
-        mean = _means([d.metrics for d in ok])
+        mean = mean_metrics([d.metrics for d in ok])
         table.add_row("[bold]mean[/]", "", str(sum(d.frames for d in ok)),
-                      *(f"{mean[k]:g}" for k in _METRIC_KEYS))  # fmt: skip
+                      *(f"{mean[k]:g}" for k in METRIC_KEYS))  # fmt: skip
     return table
-
-
-def _means(metrics: list[dict]) -> dict:
-    from gesture.mocap.bench import METRIC_KEYS as _METRIC_KEYS
-
-    return {k: round(sum(m[k] for m in metrics) / len(metrics), 3) for k in _METRIC_KEYS}
 
 
 def retarget(

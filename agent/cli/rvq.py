@@ -209,6 +209,7 @@ def bench_rvq(
 
     torch.set_num_threads(1)
     model, meta = MotionTokenizer.load(rvq)
+    moves = None
     if motions:
         clips = load_motions(motions)
     elif data is not None:
@@ -219,7 +220,7 @@ def bench_rvq(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         metrics = evaluate(model, clips)
-    if not motions and data is None:
+    if moves is not None:
         metrics["g1_moves"] = moves.summary()
     metrics["checkpoint_step"] = meta.get("step")
     print_metrics(console, metrics, json_out, skip=("rmse_per_joint", "rmse_per_clip"))

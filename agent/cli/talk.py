@@ -405,13 +405,13 @@ def bench_soak(
     from agent.app.bench import plot_soak, run_soak_bench
 
     config = _config(controller, model, None, None, False)
-    rss: list[float] = []
     with Progress(console=console) as bar:
         task = bar.add_task("turns", total=turns)
-        metrics = run_soak_bench(config, turns, report=console.print, every=0 if json_out else 10,
-                                 on_turn=lambda k: bar.advance(task), rss_per_turn=rss)
+        soak = run_soak_bench(config, turns, report=console.print, every=0 if json_out else 10,
+                              on_turn=lambda k: bar.advance(task))
+    metrics = soak.metrics
     if plot is not None:
-        console.print(f"plot -> {plot_soak(rss, metrics, plot)}")
+        console.print(f"plot -> {plot_soak(soak.rss_mb, metrics, plot)}")
     print_metrics(console, metrics, json_out)
 
 

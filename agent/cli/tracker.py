@@ -46,8 +46,9 @@ def train_tracker(
     cfg = TrainConfig(num_envs=envs, total_samples=int(samples), n_random_clips=random_clips,
                       threads=threads, policy=policy)  # fmt: skip
     library = {entry.name: entry.motion for entry in load_library()}
-    clip_set = training_clips(random_clips, g1_moves, tuple(clips), library)
-    data = {"g1_moves": G1MovesSet.locate(g1_moves).summary(), "library_clips": len(library),
+    moves = G1MovesSet.locate(g1_moves)
+    clip_set = training_clips(random_clips, moves, tuple(clips), library)
+    data = {"g1_moves": moves.summary(), "library_clips": len(library),
             "user_dirs": [str(d) for d in clips]}  # fmt: skip
     console.print(f"training on {len(clip_set)} clips the motors can execute -> {out}")
     trainer = Trainer(cfg, out, clips=clip_set, log=console.print, data=data)
@@ -146,7 +147,8 @@ def bench_tracker(
     from control.motion.g1_moves import G1MovesSet
     from control.tracker.bench import TrackerBenchConfig, benchmark_clips, run_tracker_bench
 
-    clips = benchmark_clips(split, random_clips, motions, g1_moves)
+    moves = G1MovesSet.locate(g1_moves) if motions is None else None
+    clips = benchmark_clips(split, random_clips, motions, moves)
     config = TrackerBenchConfig(checkpoint=checkpoint, workers=workers, seed=seed,
                                 policy_only=policy_only, all_clips=all_clips)  # fmt: skip
     with Progress(console=console) as bar:
@@ -154,8 +156,8 @@ def bench_tracker(
         result = run_tracker_bench(clips, config, report=console.print,
                                    advance=lambda total: bar.update(task, total=total, advance=1))
     metrics = result.metrics
-    if motions is None:
-        metrics["g1_moves"] = G1MovesSet.locate(g1_moves).summary()
+    if moves is not None:
+        metrics["g1_moves"] = moves.summary()
     if per_clip is not None:
         per_clip.write_text(json.dumps(result.per_clip, indent=1) + "\n")
     if plot is not None:

@@ -23,6 +23,7 @@ from control.clearance import self_contact
 from control.controllers import make_controller
 from control.errors import UserError
 from control.joints import G1_JOINTS
+from control.motion.g1_moves import G1MovesSet
 from control.reference import ReferenceStream
 from control.robot import RobotConfig, _compiled
 from control.rollout import Push, rollout
@@ -51,11 +52,11 @@ class TrackerBenchConfig:
 
 
 def benchmark_clips(split: str = "held-out", random_clips: int | None = None,
-                    motions: Path | None = None, g1_moves: Path | None = None
+                    motions: Path | None = None, g1_moves: G1MovesSet | Path | None = None
                     ) -> list[Clip]:  # fmt: skip
     """The clips a benchmark run scores: a split of the project's clips, or a user directory.
 
-    `g1_moves`: the G1 Moves directory (None: `G1MovesSet.locate`'s default)."""
+    `g1_moves`: the G1 Moves set or directory (None: `G1MovesSet.locate`'s default)."""
     if split not in SPLITS:
         raise UserError(f"--split {split!r}: use 'held-out' or 'validation'")
     if motions is not None:

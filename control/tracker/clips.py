@@ -234,7 +234,7 @@ def _random_clips(first: int, n: int, end: int | None, slowest: float) -> list[C
             for s in range(first, first + n)]  # fmt: skip
 
 
-def training_clips(n_random: int = 200, g1_moves: Path | None = None,
+def training_clips(n_random: int = 200, g1_moves: G1MovesSet | Path | None = None,
                    extra_dirs: tuple[Path, ...] = (),
                    library: dict[str, G1Motion] | None = None) -> list[Clip]:  # fmt: skip
     """Everything the tracker trains on: the executable clips of every source.
@@ -248,7 +248,7 @@ def training_clips(n_random: int = 200, g1_moves: Path | None = None,
     return split_executable(clips)[0]
 
 
-def held_out_clips(n_random: int = 30, g1_moves: Path | None = None,
+def held_out_clips(n_random: int = 30, g1_moves: G1MovesSet | Path | None = None,
                    extra_dirs: tuple[Path, ...] = ()) -> list[Clip]:  # fmt: skip
     """Clips the tracker never trains on, for the benchmark."""
     clips = _random_clips(HELD_OUT_SEED0, n_random, VALIDATION_SEED0, slowest=0.7)
@@ -258,7 +258,8 @@ def held_out_clips(n_random: int = 30, g1_moves: Path | None = None,
     return clips
 
 
-def validation_clips(n_random: int = 30, g1_moves: Path | None = None) -> list[Clip]:
+def validation_clips(n_random: int = 30, g1_moves: G1MovesSet | Path | None = None
+                     ) -> list[Clip]:  # fmt: skip
     """Clips for choosing between trained policies (snapshots, settings) without looking at
     the held-out split, which is kept for the final score.
 

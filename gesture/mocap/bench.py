@@ -25,6 +25,11 @@ METRIC_KEYS = ("foot_slide_mm", "penetration_mm", "self_collision_frames_pct",
                "limit_violations", "keybody_err_mm", "jitter")  # fmt: skip
 
 
+def mean_metrics(metrics: list[dict]) -> dict:
+    """The mean of each of METRIC_KEYS over clips' metrics, rounded to 3 decimals."""
+    return {k: round(sum(m[k] for m in metrics) / len(metrics), 3) for k in METRIC_KEYS}
+
+
 @dataclass(frozen=True)
 class ClipResult:
     source: str
@@ -64,7 +69,7 @@ def run_retarget_bench(files: list[Path], config: RetargetConfig,
         done.append(ClipResult(str(path), bvh.num_frames, result.preset, result.metrics.as_dict()))
     if not done:
         raise RetargetError(f"no clip could be retargeted: {failed[0]}")
-    means = {k: round(sum(d.metrics[k] for d in done) / len(done), 3) for k in METRIC_KEYS}
+    means = mean_metrics([d.metrics for d in done])
     metrics = {"clips": len(done), "frames": frames, "fps": round(frames / max(wall, 1e-9), 1),
                **means, "cpu_fps": round(frames / max(cpu, 1e-9), 1), "parse_s": round(parse, 3),
                "failed": len(failed),
