@@ -75,8 +75,9 @@ class SynthesisConfig:
     temperature: float = 0.9
     top_k: int = 50
     # rad/s, a slew limit on the reference: at 10, 4 of 30 synthesized turns toppled the
-    # baseline (2 the policy); at 7, none of 30 with either.
-    max_joint_speed: float = 7.0
+    # baseline (2 the policy); at 7, none of 30, but a 158 s monologue without punctuation
+    # toppled the policy twice; at 5, none (scripts/long_turn.py, docs/experiments).
+    max_joint_speed: float = 5.0
     # Forearms and hands kept this far (m) from the body and each other (control.clearance):
     # fused gestures can pass the wrists through each other, and the simulated robot's hands
     # then collide. None: no guard.

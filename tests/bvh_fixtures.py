@@ -458,3 +458,67 @@ def walk_clip(spec: SkeletonSpec, seconds: float = 4.0, fps: float = 60.0, speed
             )
         )
     return root, rot
+
+
+def _smoothstep(u: np.ndarray) -> np.ndarray:
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * (3 - 2 * u)
+
+
+def one_sided_crouch_clip(
+    spec: SkeletonSpec,
+    seconds: float = 4.0,
+    fps: float = 60.0,
+    knee_deg: float = 172.0,
+    side: str = "l",
+    stance_half_width: float = 0.2,
+    shank_tilt_deg: float = 25.0,
+):
+    """A standing take with a deep one-sided crouch: both feet stay planted, flat, on a wide
+    stance while the pelvis sinks behind one foot until that knee is bent by `knee_deg` (past
+    the G1's 165 deg knee range by default), then rises back to standing.
+
+    The bent shank leans forward by at most `shank_tilt_deg` (within the G1's ankle range), so
+    the deep bend is reached by sitting back, the hips close to the heel. The crouch takes the
+    middle 60 % of the clip (down, hold, up); the rest is quiet standing.
+    Returns (root_pos (T,3) m, rotations dict) for write_motion.
+    """
+    n = round(seconds * fps) + 1
+    t = np.arange(n) / fps
+    r = spec.roles
+    built = build(spec)
+    tp = {name: built.tpose[i] for i, name in enumerate(built.skeleton.names)}
+    s_bent = 1.0 if side == "l" else -1.0
+    l1 = float(np.linalg.norm(tp[r[f"{side}_shank"]] - tp[r[f"{side}_thigh"]]))
+    l2 = float(np.linalg.norm(tp[r[f"{side}_foot"]] - tp[r[f"{side}_shank"]]))
+    hip_half = abs(float(tp[r["l_thigh"]][1]))
+    ankle_z = float(tp[r["l_foot"]][2])
+    hip_z0 = float(tp[r["l_thigh"]][2])
+    u = t / max(seconds, 1e-9)  # crouch amount: down over 0.2..0.4 of the clip, up over 0.6..0.8
+    amount = _smoothstep((u - 0.2) / 0.2) - _smoothstep((u - 0.6) / 0.2)
+    flex = np.deg2rad(knee_deg) * amount
+    beta = np.minimum(flex / 2, np.deg2rad(shank_tilt_deg))  # shank lean from vertical
+    alpha = flex - beta  # thigh from the downward vertical, knee forward
+    # bent leg in its sagittal plane: ankle -> knee (forward, up) -> hip (back, up or down)
+    back = l2 * np.sin(beta) - l1 * np.sin(alpha)
+    up = l2 * np.cos(beta) + l1 * np.cos(alpha)
+    lateral = s_bent * (stance_half_width - hip_half) * amount  # pelvis over the bent foot
+    side_off = s_bent * stance_half_width - (lateral + s_bent * hip_half)
+    height = np.sqrt(np.maximum(up**2 - side_off**2, 1e-6))
+    hip_z = np.minimum(ankle_z + height, hip_z0 - 0.005)
+    root = np.stack([back, lateral, 0.96 + (hip_z - hip_z0)], axis=1)
+    rot: dict[str, np.ndarray] = {}
+    down = np.tile([0.0, 0.0, -1.0], (n, 1))
+    fwd = np.tile([1.0, 0.0, 0.0], (n, 1))
+    for leg, s in (("l", 1.0), ("r", -1.0)):
+        hip = root + (tp[r[f"{leg}_thigh"]] - tp[r["hips"]])
+        ankle = np.tile([0.0, s * stance_half_width, ankle_z], (n, 1))
+        ll1 = float(np.linalg.norm(tp[r[f"{leg}_shank"]] - tp[r[f"{leg}_thigh"]]))
+        ll2 = float(np.linalg.norm(tp[r[f"{leg}_foot"]] - tp[r[f"{leg}_shank"]]))
+        thigh_dir, shank_dir = _leg_ik(hip, ankle, ll1, ll2, fwd)
+        rot[r[f"{leg}_thigh"]] = align(down, thigh_dir)
+        rot[r[f"{leg}_shank"]] = align(down, shank_dir)
+        rot[r[f"{leg}_foot"]] = np.broadcast_to(np.eye(3), (n, 3, 3))
+        rot.update(arm_rotations(spec, leg, flexion_deg=20.0 + 40.0 * amount,
+                                 abduction_deg=10.0, elbow_deg=30.0, frames=n))  # fmt: skip
+    return root, rot

@@ -105,7 +105,8 @@ def show(
 def validate(
     directory: Path | None = typer.Argument(None, help="Library directory (default: built-in)."),
     simulate: bool = typer.Option(True, "--sim/--no-sim", help="Also run every clip in the sim."),
-    controller: str = typer.Option("baseline", help=f"One of {', '.join(CONTROLLERS)}."),
+    controller: str = typer.Option("policy", help="The controller executing the clips: one of "
+                                   f"{', '.join(CONTROLLERS)}."),
 ):
     """Check every clip: joint limits (5 % margin), self-collision, phases, falls in the sim."""
     from gesture.library import load_library
@@ -148,44 +149,74 @@ def add(
 
 def import_seg(
     seg_dir: Path = typer.Argument(..., help="SeG_dataset/ (SeG_list.xlsx and bvh/)."),
-    out: Path = typer.Option(..., "-o", "--out", help="New library directory, outside the repo."),
-    workers: int = typer.Option(min(2, os.cpu_count() or 1), help="Retargeting processes."),
-    skip_bad: bool = typer.Option(False, "--skip-bad", help="Leave out BVH files that fail."),
+    out: Path = typer.Option(..., "-o", "--out", help="New library directory, outside the repo "
+                             "(an interrupted import there resumes)."),
+    workers: int = typer.Option(min(2, os.cpu_count() or 1), "--workers", "-j",
+                                help="Processes retargeting and checking clips."),
+    controller: str = typer.Option("policy", help="Executes every clip in the sim to mark the "
+                                   f"ones it falls on: one of {', '.join(CONTROLLERS)}."),
+    check: bool = typer.Option(True, "--check/--no-check", help="Execute every clip in the sim."),
 ):
-    """Retarget a SeG dataset you downloaded yourself into a gesture library directory."""
-    from gesture.library import check_import_target, plan_seg_import
+    """Import a SeG dataset you downloaded yourself into a robot-ready gesture library.
+
+    Every clip is retargeted (upper body), kept within the joint limits' 5 % margin and clear of
+    self-collision, its phases detected and executed in the sim; clips the controller falls on
+    are kept but marked, and retrieval never picks them. Bad rows and files are reported and
+    skipped. Exit 0 when anything was imported, 2 when nothing could be.
+    """
+    from gesture.library import ClipCheck, LibraryError, check_import_target, plan_seg_import
     from gesture.library import import_seg as run_import
 
+    if controller not in CONTROLLERS:
+        raise LibraryError(f"--controller must be one of {', '.join(CONTROLLERS)}")
     check_import_target(out)  # refuse the source tree before any work
-    plan = plan_seg_import(seg_dir)  # and read the sheet: row errors before any retargeting
-    console.print(f"{len(plan.rows)} labels, {plan.num_clips} clips to retarget "
-                  f"on {workers} process(es)")  # fmt: skip
+    plan = plan_seg_import(seg_dir)
+    console.print(f"{len(plan.rows)} labels, {plan.num_clips} clips on {workers} process(es)")
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeRemainingColumn(), console=console) as bar:  # fmt: skip
-        task = bar.add_task("retargeting", total=plan.num_clips)
-        result = run_import(
-            seg_dir,
-            out,
-            workers=workers,
-            skip_bad=skip_bad,
-            plan=plan,
-            progress=lambda done, total, name: bar.update(
-                task, completed=done, description=f"retargeting {name}"
-            ),
-        )
-    for warning in result.warnings:
-        console.print(f"[yellow]warning:[/] {warning}")
-    for path, why in result.failed:
-        console.print(f"[yellow]skipped:[/] {path}: {why}")
+        task = bar.add_task("importing", total=plan.num_clips)
+        result = run_import(seg_dir, out, workers=workers, plan=plan,
+                            check=ClipCheck(controller if check else None),
+                            progress=lambda done, total, name: bar.update(
+                                task, completed=done, description=f"imported {name}"))  # fmt: skip
+    _import_summary(result, out)
+    if result.library is None:
+        raise LibraryError(f"nothing of {seg_dir} could be imported")
+
+
+def _import_summary(result, out: Path) -> None:
+    """What was left out and why, then one table: imported, marked, skipped by reason."""
+    plan = result.plan
+    for issue in plan.issues + result.failed:
+        console.print(f"[yellow]skipped:[/] {issue.where}: {issue.reason}")
+    for path in plan.unmatched_files:
+        console.print(f"[yellow]no label:[/] {path.name}")
+    for label in plan.labels_without_files:
+        console.print(f"[yellow]no file:[/] {label}")
     lib = result.library
-    console.print(f"wrote {len(lib)} clips of {len(lib.labels)} labels to {out}; check them "
-                  f"with `g1talk library validate {out}`")  # fmt: skip
+    table = Table(title=f"import of {plan.num_clips} clips into {out}")
+    table.add_column("")
+    table.add_column("count", justify="right")
+    rows = [("clips imported", len(lib) if lib else 0),
+            ("labels imported", len(lib.labels) if lib else 0),
+            ("  of which resumed", result.resumed),
+            ("clips marked (the controller falls)", len(result.marked)),
+            ("clips that failed to retarget", len(result.failed)),
+            ("sheet rows skipped", len(plan.issues)),
+            ("files without a label", len(plan.unmatched_files)),
+            ("labels without a file", len(plan.labels_without_files))]  # fmt: skip
+    for name, count in rows:
+        table.add_row(name, str(count))
+    console.print(table)
+    if lib:
+        console.print(f"check it with `g1talk library validate {out}`")
 
 
 def bench_library(
     library: Path | None = typer.Option(None, "--library", help=_LIBRARY_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON (last line)."),
-    controller: str = typer.Option("baseline", help=f"One of {', '.join(CONTROLLERS)}."),
+    controller: str = typer.Option("policy", help="The controller executing the clips: one of "
+                                   f"{', '.join(CONTROLLERS)}."),
 ):
     """Validate every clip (limits, self-collision, sim rollout) and report library metrics."""
     from gesture.library import load_library

@@ -77,13 +77,13 @@ def _table(done: list[_Done], title: str) -> Table:
     from gesture.mocap.bench import METRIC_KEYS, mean_metrics
 
     table = Table(title=title)
-    for col in ("clip", "preset", "frames", "slide mm", "pen. mm", "self-coll %", "limits",
-                "hand err mm", "jitter"):  # fmt: skip
+    for col in ("clip", "preset", "frames", "slide mm", "pen. mm", "float %", "self-coll %",
+                "limits", "hand err mm", "jitter"):  # fmt: skip
         table.add_column(col, justify="left" if col in ("clip", "preset") else "right")
     ok = [d for d in done if d.metrics]
     for d in done:
         if d.metrics is None:
-            table.add_row(Path(d.source).name, "[red]failed[/]", "", "", "", "", "", "", "")
+            table.add_row(Path(d.source).name, "[red]failed[/]", *[""] * (len(METRIC_KEYS) + 1))
             continue
         m = d.metrics
         table.add_row(Path(d.source).name, d.preset, str(d.frames),

@@ -322,7 +322,11 @@ def _chat_command(line: str, session, path: Path) -> bool:
         session.recorder.flush()
         session.recorder.rec.flush()
         if dest.resolve() != path.resolve():
+            from agent.media import layout_path
+
             shutil.copyfile(path, dest)
+            if layout_path(path).is_file():
+                shutil.copyfile(layout_path(path), layout_path(dest))
         console.print(f"saved the recording so far to {dest} ({session.time:.1f} s)")
         return True
     console.print(f"[red]unknown command {cmd}[/]; {CHAT_HELP}")
@@ -343,19 +347,26 @@ def view(
         RrdReader(str(recording))
     except Exception as exc:
         raise RecordingError(f"{recording} is not a readable rerun recording ({exc})") from None
+    from agent.media import layout_path
+
+    files = [str(recording)]
+    if layout_path(recording).is_file():
+        files.append(str(layout_path(recording)))
     viewer = shutil.which("rerun")
     display = (sys.platform in ("darwin", "win32") or os.environ.get("DISPLAY")
                or os.environ.get("WAYLAND_DISPLAY"))  # fmt: skip
     if viewer and display:
         # This project never phones home: turn the viewer's analytics off first.
         subprocess.run([viewer, "analytics", "disable"], capture_output=True, check=False)
-        subprocess.Popen([viewer, str(recording)], start_new_session=True)
+        subprocess.Popen([viewer, *files], start_new_session=True)
         console.print(f"opened {recording} in the rerun viewer")
         return
     why = "no display" if viewer else "no rerun viewer on PATH"
+    names = " ".join(Path(f).name for f in files)
     typer.echo(f"{why} here, so no viewer can start. To look at {recording}:\n"
                f"  - on a machine with a screen: pip install rerun-sdk==0.41.*; "
-               f"rerun analytics disable; rerun {recording.name}\n"
+               f"rerun analytics disable; rerun {names}\n"
+               f"  - in a browser: rerun --serve-web {names}\n"
                f"  - or without a viewer: g1talk render {recording} -o "
                f"{recording.with_suffix('.mp4').name} (video) or -o "
                f"{recording.with_suffix('.png').name} (contact sheet)")  # fmt: skip

@@ -62,10 +62,11 @@ from agent.media.video import (
 
 if TYPE_CHECKING:
     from agent.media.motion_replay import ReplayOptions, replay_to_recording
-    from agent.media.rrd_writer import Recorder
+    from agent.media.rrd_writer import Recorder, layout_path
 
 _LOADED_ON_USE = {
     "Recorder": "agent.media.rrd_writer",
+    "layout_path": "agent.media.rrd_writer",
     "ReplayOptions": "agent.media.motion_replay",
     "replay_to_recording": "agent.media.motion_replay",
 }
@@ -98,6 +99,7 @@ __all__ = [
     "RenderResult",
     "ReplayOptions",
     "SheetLayout",
+    "layout_path",
     "SyncMeasurement",
     "SyncTurn",
     "Timeline",

@@ -12,7 +12,9 @@ Entity layout (one "time" timeline in seconds):
     speech/words                  TextLog per word at its start time
     events                        TextLog of turns, gestures, falls
 The file is finalized (flushed and closed) on normal exit, exceptions and Ctrl-C: use it as a
-context manager, or call `close()`.
+context manager, or call `close()`. The viewer layout (a blueprint: the 3D eye on the whole robot
+from its front left, plots without legends over the curves) is written beside it as `.rbl`:
+`rerun say.rrd say.rbl`, or `rerun --serve-web say.rrd say.rbl` for the web viewer.
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ ROBOT = "world/robot"
 REFERENCE = "world/reference"
 _VISUAL_GROUP = 2  # the menagerie puts visual meshes in geom group 2
 _ROBOT_COLOR = (190, 190, 200, 255)
+# The 3D eye: the whole standing G1 (1.3 m) from its front left, a three-quarter view.
+_EYE_POSITION = (2.2, 1.6, 1.35)
+_EYE_TARGET = (0.0, 0.0, 0.7)
 _GHOST_COLOR = (80, 170, 255, 70)
 
 
@@ -60,6 +65,11 @@ class _Track:
     values: list[np.ndarray] = field(default_factory=list)
 
 
+def layout_path(recording: str | Path) -> Path:
+    """The viewer layout (blueprint) written beside a recording: `say.rrd` -> `say.rbl`."""
+    return Path(recording).with_suffix(".rbl")
+
+
 class Recorder:
     """Writes one `.rrd` file; buffered per frame, flushed in columns."""
 
@@ -71,6 +81,7 @@ class Recorder:
         self.index = RobotIndex.of(model)
         self.ghost = ghost
         self.rec = rr.RecordingStream(application_id)
+        self.rec.set_log_time_enabled(False)  # everything lives on the speech timeline
         self.rec.save(str(self.path))
         self._closed = False
         self._body_names = [
@@ -81,7 +92,10 @@ class Recorder:
         self._ghost_track = _Track()
         self._joint_tracks: dict[str, _Track] = {"reference": _Track(), "sim": _Track()}
         self._error_track = _Track()
-        self.rec.send_blueprint(self.default_blueprint())
+        # The layout goes beside the data: a blueprint store inside the .rrd keeps rerun 0.41's
+        # web viewer (`rerun --serve-web`) from showing the recording at all.
+        self.default_blueprint().save(application_id, str(layout_path(self.path)))
+        self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # MuJoCo's frame
         self._log_meshes(ROBOT, _ROBOT_COLOR)
         if ghost:
             self._log_meshes(REFERENCE, _GHOST_COLOR)
@@ -116,20 +130,28 @@ class Recorder:
         arm_joints = [j for j in G1_JOINTS if "shoulder" in j or "elbow" in j]
         return rrb.Blueprint(
             rrb.Horizontal(
-                rrb.Spatial3DView(name="G1", origin="world"),
+                rrb.Spatial3DView(name="G1", origin="world", eye_controls=rrb.EyeControls3D(
+                    kind=rrb.Eye3DKind.Orbital, position=_EYE_POSITION,
+                    look_target=_EYE_TARGET, eye_up=(0.0, 0.0, 1.0))),  # fmt: skip
                 rrb.Vertical(
                     rrb.AudioView(name="Speech", origin="audio"),
                     rrb.TextLogView(name="Words & events", contents=["speech/**", "events/**"]),
+                    # 16 series in two colours: the title is the legend, the lines keep the room.
                     rrb.TimeSeriesView(
-                        name="Arm joints (reference vs sim)",
+                        name="Arm joints (rad): reference blue, sim orange",
                         contents=[f"joints/{j}/**" for j in arm_joints],
+                        plot_legend=rrb.PlotLegend(visible=False),
                     ),
-                    rrb.TimeSeriesView(name="Tracking error", origin="tracking"),
+                    rrb.TimeSeriesView(name="Tracking error (rad, mean over joints)",
+                                       origin="tracking",
+                                       plot_legend=rrb.PlotLegend(visible=False)),  # fmt: skip
                     row_shares=[1, 2, 3, 1],
                 ),
                 column_shares=[3, 2],
             ),
-            collapse_panels=True,
+            rrb.TimePanel(timeline=TIMELINE, state="expanded"),
+            rrb.BlueprintPanel(state="collapsed"),
+            rrb.SelectionPanel(state="collapsed"),
         )
 
     def _log_meshes(self, root: str, color: tuple[int, int, int, int]) -> None:

@@ -7,7 +7,8 @@ keyframe data by `python -m gesture.library.authoring`. This package owns:
 - entries and their phase marks (entry), the library and its file format (model),
 - phase detection for clips without authored marks (phases),
 - validation: joint limits, self-collision and a rollout in the sim (validation),
-- a user's own clips (user_clips) and a user's own copy of SeG (seg_import), which are never
+- a user's own clips (user_clips) and a user's own copy of SeG (seg_sheet reads its list,
+  seg_names matches its files, seg_import imports it), made robot-ready (robot_ready) and never
   written inside the source tree (source_guard),
 - the built-in gestures' authoring: partial poses (poses), hand-target IK (hand_ik) and the
   keyframe data reader (authoring); not imported here, they are tools for regenerating data.
@@ -25,15 +26,17 @@ from gesture.library.entry import (
 from gesture.library.errors import LibraryError
 from gesture.library.model import BUILTIN_LIBRARY, METADATA_FILE, GestureLibrary, load_library
 from gesture.library.phases import HandKinematics, detect_phases
+from gesture.library.robot_ready import ReadyConfig, RobotReady, soft_limit
 from gesture.library.seg_import import (
+    ClipCheck,
     SegImport,
     SegPlan,
-    SegRow,
     check_import_target,
     import_seg,
     plan_seg_import,
-    read_seg_list,
 )
+from gesture.library.seg_names import match_clips, match_key, safe_stem
+from gesture.library.seg_sheet import SegIssue, SegRow, read_seg_list
 from gesture.library.source_guard import refuse_inside_source_tree, source_tree
 from gesture.library.user_clips import add_clip, motion_from_file
 from gesture.library.validation import (
@@ -53,6 +56,7 @@ __all__ = [
     "METADATA_FILE",
     "PHASE_NAMES",
     "PHASE_SOURCES",
+    "ClipCheck",
     "EntryReport",
     "GestureEntry",
     "GestureLibrary",
@@ -60,7 +64,10 @@ __all__ = [
     "LibraryError",
     "LibraryReport",
     "PhaseMarks",
+    "ReadyConfig",
+    "RobotReady",
     "SegImport",
+    "SegIssue",
     "SegPlan",
     "SegRow",
     "ValidationOptions",
@@ -70,11 +77,15 @@ __all__ = [
     "import_seg",
     "label_stem",
     "load_library",
+    "match_clips",
+    "match_key",
     "motion_from_file",
     "normalize_label",
     "plan_seg_import",
     "read_seg_list",
     "refuse_inside_source_tree",
+    "safe_stem",
+    "soft_limit",
     "source_tree",
     "validate_entry",
 ]

@@ -100,6 +100,9 @@ class GestureEntry:
     source: str = ""  # SeG "Copyright Source", or who authored the clip
     tags: tuple[str, ...] = ()
     phases_from: str = "auto"  # authored (keyframes) | auto (detect_phases) | manual (edited)
+    # Whether the MotionTracker executes the clip without falling (None: not checked). A clip it
+    # falls on stays in the library, marked, and retrieval never picks it.
+    executable: bool | None = None
 
     @property
     def duration(self) -> float:
@@ -124,4 +127,5 @@ class GestureEntry:
             "duration_s": round(self.duration, 4),
             "phases": self.phases.to_dict(),
             "phases_from": self.phases_from,
+            **({} if self.executable is None else {"executable": self.executable}),
         }

@@ -109,6 +109,10 @@ class GestureLibrary:
             k += 1
         return f"{stem}-{k}"
 
+    def retrievable(self) -> GestureLibrary:
+        """The entries retrieval may pick: all but those the MotionTracker was seen to fall on."""
+        return GestureLibrary([e for e in self.entries if e.executable is not False], self.root)
+
     # -- checks
     def validate(self, options: ValidationOptions = ValidationOptions(),
                  progress: Callable[[EntryReport], None] | None = None) -> LibraryReport:  # fmt: skip
@@ -227,8 +231,16 @@ def _entry_from_row(row: dict, root: Path, where: str) -> tuple[GestureEntry, bo
         example=_text(row, "example", where), index=_text(row, "index", where),
         source=_text(row, "source", where), tags=tuple(t for t in tags if t),
         phases_from="auto" if needs_phases else phases_from,
+        executable=_flag(row, "executable", where),
     )  # fmt: skip
     return entry, needs_phases
+
+
+def _flag(row: dict, key: str, where: str) -> bool | None:
+    value = row.get(key)
+    if value is not None and not isinstance(value, bool):
+        raise LibraryError(f"{where}: {key!r} must be true or false")
+    return value
 
 
 def load_library(path: str | Path | None = None) -> GestureLibrary:

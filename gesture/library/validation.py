@@ -39,6 +39,7 @@ class EntryReport:
     fell: bool | None = None  # None: not simulated
     fall_time: float | None = None
     problems: list[str] = field(default_factory=list)  # phases, home pose, duration
+    marked: bool = False  # the entry is marked not executable (kept, never retrieved)
 
     @property
     def ok(self) -> bool:
@@ -76,6 +77,7 @@ class LibraryReport:
             "limit_violations": sum(len(e.limit_violations) for e in self.entries),
             "self_collision_frames": sum(e.self_collision_frames for e in self.entries),
             "falls": sum(bool(e.fell) for e in self.entries),
+            "marked": sum(e.marked for e in self.entries),
             "mean_duration_s": round(float(np.mean(durations)), 3) if durations else 0.0,
         }
 
@@ -86,7 +88,7 @@ class ValidationOptions:
 
     margin: float = LIMIT_MARGIN
     simulate: bool = True  # run every clip through the sim with `controller` and count falls
-    controller: str = "baseline"
+    controller: str = "policy"  # the MotionTracker, which executes every gesture on the robot
     require_home: bool = False  # clips must start and end at the home pose (built-in library)
     home_tolerance: float = 0.02  # rad
     duration_range: tuple[float, float] | None = None  # s, e.g. (1.2, 4.0) for the built-in
@@ -99,7 +101,7 @@ def validate_entry(entry: GestureEntry, options: ValidationOptions = ValidationO
                    checker: SelfCollisionChecker | None = None) -> EntryReport:  # fmt: skip
     """Joint limits (with margin), self-collision per frame, phases, and optionally a rollout."""
     m = entry.motion
-    report = EntryReport(entry.name, entry.label, m.duration)
+    report = EntryReport(entry.name, entry.label, m.duration, marked=entry.executable is False)
     report.limit_violations = m.validate(joint_limits(), options.margin)
     checker = checker or SelfCollisionChecker()
     report.self_collision_frames, report.collision_pairs = checker.colliding_frames(m)

@@ -21,8 +21,9 @@ from gesture.mocap.ik import warm_up_ik
 from gesture.mocap.retarget import retarget_skeleton_motion
 
 # The per-clip metrics the benchmark averages (RetargetMetrics.as_dict keys).
-METRIC_KEYS = ("foot_slide_mm", "penetration_mm", "self_collision_frames_pct",
-               "limit_violations", "keybody_err_mm", "jitter")  # fmt: skip
+METRIC_KEYS = ("foot_slide_mm", "penetration_mm", "float_frames_pct",
+               "self_collision_frames_pct", "limit_violations", "keybody_err_mm",
+               "jitter")  # fmt: skip
 
 
 def mean_metrics(metrics: list[dict]) -> dict:

@@ -26,6 +26,7 @@ class RetargetConfig:
     upper_body: bool = False  # legs at home, pelvis fixed; waist and arms retargeted
     height: float | None = None  # performer's stature (m); sets the file's unit scale
     smooth: float = 0.0  # Gaussian sigma (s) on the solved trajectories; 0 = off
+    ground_blend: float = 0.1  # window (s) over which the ground offset blends between phases
     output_fps: float | None = REFERENCE_FPS  # None keeps the source frame rate
     up: str = "auto"  # file up axis: y, z or auto
     units: str | float = "auto"  # m, cm, mm, metres per unit, or auto
@@ -42,6 +43,8 @@ class RetargetConfig:
             raise RetargetError(f"--height is the performer's stature in metres, got {self.height}")
         if self.smooth < 0:
             raise RetargetError(f"smooth must be >= 0 seconds, got {self.smooth}")
+        if self.ground_blend < 0:
+            raise RetargetError(f"ground_blend must be >= 0 seconds, got {self.ground_blend}")
         if self.output_fps is not None and not self.output_fps > 0:
             raise RetargetError(f"output fps must be positive, got {self.output_fps}")
         if self.up not in ("auto", "y", "z"):

@@ -5,8 +5,9 @@ collision filters as the simulator's self-collision) and records per frame the l
 point of each foot, the feet's horizontal positions, the hand positions and whether any
 robot-robot contact exists. `clip_metrics` turns that into `RetargetMetrics`: foot slide while
 a sole is within 2 cm of the floor, floor penetration, self-collision share, joint-limit
-violations, hand error against the scaled human targets, and jitter (mean |joint acceleration|)
-measured at the 50 fps reference rate, since finite differences amplify noise with frame rate.
+violations, hand error against the scaled human targets, jitter (mean |joint acceleration|)
+measured at the 50 fps reference rate, since finite differences amplify noise with frame rate,
+and floating: the share of the performer's standing frames in which both soles are in the air.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ class RetargetMetrics:
     limit_violations: int  # joint values (frame x joint) outside the model's ranges
     keybody_err_mm: float  # hands vs the scaled human targets, mean over frames and hands
     jitter: float  # mean |joint acceleration| (rad/s^2) at 50 fps, comparable across sources
+    float_frames_pct: float = 0.0  # standing frames (source) with both soles > 20 mm up
     frames: int = 0
 
     def as_dict(self) -> dict[str, float]:
@@ -74,10 +76,27 @@ def measure_kinematics(motion: G1Motion) -> Kinematics:
     return out
 
 
+FLOAT_HEIGHT = 0.02  # both soles higher than this while the performer stands: floating
+
+
+def float_frames_pct(sole_z: np.ndarray, standing: np.ndarray | None) -> float:
+    """Percentage of the standing frames (all frames if None) with both soles above 20 mm."""
+    stand = np.ones(len(sole_z), dtype=bool) if standing is None else standing
+    if not stand.any():
+        return 0.0
+    floating = (sole_z > FLOAT_HEIGHT).all(axis=1) & stand
+    return 100.0 * float(floating.sum()) / float(stand.sum())
+
+
 def clip_metrics(
-    motion: G1Motion, kin: Kinematics, hand_targets: np.ndarray, limits: np.ndarray
+    motion: G1Motion,
+    kin: Kinematics,
+    hand_targets: np.ndarray,
+    limits: np.ndarray,
+    standing: np.ndarray | None = None,
 ) -> RetargetMetrics:
-    """Metrics of a motion from its measured kinematics, hand targets (T,2,3) and joint ranges."""
+    """Metrics of a motion from its measured kinematics, hand targets (T,2,3), joint ranges and
+    the frames (T,) where the performer stands on at least one foot."""
     contact = kin.sole_z < 0.02  # sole within 2 cm of the floor
     slide = np.linalg.norm(np.diff(kin.foot_xy, axis=0), axis=-1)  # (T-1,2)
     both = contact[1:] & contact[:-1]
@@ -100,5 +119,6 @@ def clip_metrics(
         limit_violations=violations,
         keybody_err_mm=round(hand_err, 3),
         jitter=round(jitter, 4),
+        float_frames_pct=round(float_frames_pct(kin.sole_z, standing), 3),
         frames=motion.num_frames,
     )

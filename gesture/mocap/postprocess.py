@@ -2,8 +2,10 @@
 
 `to_motion` maps the IK model's qpos to a `G1Motion` (joints missing from the upper-body model
 stay at `home_pose()`, the root is the fixed pose there). `smooth` is an optional Gaussian on
-every trajectory, its joints clipped to their ranges. `ground_offset` is the per-clip ground correction from the feet: the lowest sole
-point over the clip, median-filtered over 5 frames, is the height to subtract so it touches z=0.
+every trajectory, its joints clipped to their ranges. `correct_ground` puts the feet on the
+floor per contact phase (gesture.mocap.contacts): a smooth vertical root offset that brings each
+standing foot to z = 0. `ground_offset`, the clip-wide lift (the lowest sole point over the clip,
+median-filtered over 5 frames), is its fallback for a clip in which no foot ever stands.
 """
 
 from __future__ import annotations
@@ -13,7 +15,9 @@ from scipy.ndimage import gaussian_filter1d, median_filter
 
 from control.joints import home_pose
 from control.motion import G1Motion
+from gesture.mocap.contacts import GroundReport, detect_stance, ground_offsets, ground_report
 from gesture.mocap.ik_model import IKRobot
+from gesture.mocap.metrics import Kinematics
 
 
 def _gaussian(x: np.ndarray, sigma_frames: float) -> np.ndarray:
@@ -61,3 +65,22 @@ def ground_offset(sole_z: np.ndarray) -> float:
     if len(low) >= 5:
         low = median_filter(low, size=5, mode="nearest")
     return float(low.min())
+
+
+def correct_ground(motion: G1Motion, kin: Kinematics, hand_targets: np.ndarray,
+                   planted: np.ndarray, blend_s: float) -> GroundReport:  # fmt: skip
+    """Lower the root, frame by frame, so each standing foot's sole is at z = 0 (in place).
+
+    `kin` (measured on `motion`) and the hand targets are shifted with the root, so the
+    metrics see the corrected clip and the hand error is unchanged; `planted` (T,2) are the
+    source's foot contacts. The report lists the stance frames the offset could not fix.
+    """
+    stance = detect_stance(kin.sole_z, kin.foot_xy, motion.fps, planted)
+    offset = ground_offsets(kin.sole_z, stance, motion.fps, blend_s)
+    if offset is None:  # nothing stands (a clip in the air): one lift for the whole clip
+        offset = np.full(motion.num_frames, ground_offset(kin.sole_z))
+    motion.root_pos[:, 2] -= offset
+    kin.sole_z -= offset[:, None]
+    kin.hands[..., 2] -= offset[:, None]
+    hand_targets[..., 2] -= offset[:, None]
+    return ground_report(stance, offset, kin.sole_z)

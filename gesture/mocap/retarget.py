@@ -14,9 +14,11 @@ through, in order:
    length, planted feet held in place.
 4. ik.py: two-stage differential IK with mink, frame by frame, warm-started, with joint-range,
    velocity and self-collision limits.
-5. postprocess.py and metrics.py: per-clip ground correction from the feet, optional Gaussian
-   smoothing, quality metrics (at the source frame rate, jitter at 50 fps), then resampling to
-   `output_fps` (50 by default; the IK runs at the source frame rate).
+5. postprocess.py, contacts.py and metrics.py: optional Gaussian smoothing, foot contacts and
+   the per-contact-phase ground correction (each standing foot on z = 0; feet it cannot fix
+   are listed in `RetargetResult.ground` and `warnings`), quality metrics (at the source frame
+   rate, jitter at 50 fps), then resampling to `output_fps` (50 by default; the IK runs at the
+   source frame rate).
 
 Upper-body mode (`upper_body=True`) keeps the legs at `home_pose()` and the pelvis at the home
 stance height, upright, with the first frame's heading; only the waist and arms are solved, on a
@@ -39,11 +41,12 @@ from control.motion import G1Motion
 from control.motion.rotations import quat_to_matrix
 from gesture.mocap.bvh import BVH, load_bvh
 from gesture.mocap.config import RetargetConfig, RetargetError
+from gesture.mocap.contacts import GroundReport
 from gesture.mocap.geometry import rotate
 from gesture.mocap.ik import TwoStageSolver
 from gesture.mocap.ik_model import HANDS, ik_robot, joint_limits
 from gesture.mocap.metrics import RetargetMetrics, clip_metrics, measure_kinematics
-from gesture.mocap.postprocess import ground_offset, smooth, to_motion
+from gesture.mocap.postprocess import correct_ground, smooth, to_motion
 from gesture.mocap.presets import get_preset
 from gesture.mocap.skeleton import human_motion
 from gesture.mocap.targets import key_body_targets
@@ -71,6 +74,8 @@ class RetargetResult:
     ik_solves: int = 0  # mink solve_ik calls over the clip
     collision_frames: int = 0  # frames solved again to avoid a self-collision
     hand_targets: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)), repr=False)
+    ground: GroundReport | None = field(default=None, repr=False)  # None in upper-body mode
+    warnings: list[str] = field(default_factory=list)  # e.g. a foot the IK left in the air
 
 
 def retarget_skeleton_motion(bvh: BVH, config: RetargetConfig = RetargetConfig()) -> RetargetResult:
@@ -95,13 +100,11 @@ def retarget_skeleton_motion(bvh: BVH, config: RetargetConfig = RetargetConfig()
     kin = measure_kinematics(motion)
     hand_k = [i for i, key in enumerate(robot.keys) if key.body in HANDS]
     hand_targets = pos[:, hand_k].copy()
+    ground = None
     if not config.upper_body:
-        ground = ground_offset(kin.sole_z)
-        motion.root_pos[:, 2] -= ground
-        kin.sole_z -= ground
-        kin.hands[..., 2] -= ground
-        hand_targets[..., 2] -= ground
-    metrics = clip_metrics(motion, kin, hand_targets, limits)
+        ground = correct_ground(motion, kin, hand_targets, human.contact, config.ground_blend)
+    standing = human.contact.any(axis=1)  # the performer stands on at least one foot
+    metrics = clip_metrics(motion, kin, hand_targets, limits, standing)
     if config.output_fps is not None:
         motion = motion.resample(config.output_fps)
     return RetargetResult(
@@ -114,6 +117,8 @@ def retarget_skeleton_motion(bvh: BVH, config: RetargetConfig = RetargetConfig()
         ik_solves=solver.iterations,
         collision_frames=solver.collision_frames,
         hand_targets=hand_targets,
+        ground=ground,
+        warnings=[f"{source}: {w}" for w in ground.warnings] if ground else [],
     )
 
 

@@ -38,6 +38,7 @@ import numpy as np
 from gesture.library import GestureLibrary
 from gesture.retrieval.config import RetrievalConfig
 from gesture.retrieval.embedder import Embedder, Encoded, get_embedder
+from gesture.retrieval.errors import RetrievalError
 from gesture.retrieval.index import build_index, kind_ids
 from gesture.retrieval.llm_stage import LLMChooser
 from gesture.retrieval.scoring import Candidate, Scorer
@@ -121,10 +122,12 @@ class GestureRetriever:
 
     def __init__(self, library: GestureLibrary, config: RetrievalConfig = RetrievalConfig(),
                  embedder: Embedder | None = None):  # fmt: skip
-        self.library = library
+        self.library = library.retrievable()  # clips the tracker falls on are never chosen
+        if not self.library.entries:
+            raise RetrievalError(f"no gesture of {library.root or 'the library'} is executable")
         self.config = config
         self.embedder = embedder or get_embedder()
-        self.index = build_index(library, self.embedder, config.paraphrases)
+        self.index = build_index(self.library, self.embedder, config.paraphrases)
         self.scorer = Scorer(self.index, config)
         self.chooser: LLMChooser | None = LLMChooser(config.llm_model) if config.llm else None
         self._next_clip: dict[str, int] = {}
