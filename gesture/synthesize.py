@@ -374,7 +374,10 @@ class TurnSynthesizer:
                     rest = _repeat_codes(self.synth._rest_codes[part], need)
                     self._codes[part] = np.concatenate([self._codes[part], rest], axis=1)
             pieces.append(self._decode(lo, hi))
-        n = max(1, int(round(self.cfg.finish_s * FPS)))
+        # A minimum-jerk move peaks at 1.875 x its mean speed: slow enough for the slew limit.
+        far = float(np.abs(home_pose() - self._last).max())
+        seconds = max(self.cfg.finish_s, 1.875 * far / self.cfg.max_joint_speed)
+        n = max(1, int(round(seconds * FPS)))
         s = minimum_jerk(np.arange(1, n + 1) / n)[:, None]
         back = self._last[None] + s * (home_pose() - self._last)[None]
         if self.synth.clearance is not None:  # the way back may pass a hand by the hip

@@ -94,6 +94,24 @@ def test_recording_timeline_has_words_gestures_and_audio(say_recording):
     assert tl.span() == (pytest.approx(0.0), pytest.approx(SPEECH_START + SPEECH_S, abs=1e-3))
 
 
+def test_the_viewer_layout_lies_beside_the_recording(say_recording):
+    """The .rrd holds the data only (a blueprint inside keeps rerun's web viewer from showing
+    it); the .rbl beside it holds the layout with the 3D eye on the whole robot."""
+    from rerun.chunk import RrdReader
+
+    from agent.media import layout_path
+
+    data, layout = RrdReader(str(say_recording)), RrdReader(str(layout_path(say_recording)))
+    assert data.blueprints() == [] and len(data.recordings()) == 1
+    (bp,) = layout.blueprints()
+    assert bp.application_id == data.recordings()[0].application_id == "g1talk"
+    chunks = layout.store(store=bp).stream().to_chunks()
+    eye = [c for c in chunks if str(c.entity_path).endswith("/EyeControls3D")]
+    assert eye, "the 3D view has no eye set"
+    legends = [c for c in chunks if str(c.entity_path).endswith("/PlotLegend")]
+    assert len(legends) == 2  # both plots keep their legends off the curves
+
+
 @pytest.mark.slow
 def test_contact_sheet_has_the_grid_size(say_recording, tmp_path):
     out = tmp_path / "say.png"

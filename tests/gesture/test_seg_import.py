@@ -178,3 +178,20 @@ def test_cli_summarizes_and_exits_0_or_2(tmp_path):
                          capture_output=True, text=True, timeout=300)  # fmt: skip
     assert run.returncode == 2
     assert "nothing of" in run.stderr.splitlines()[-1]
+
+
+@pytest.mark.slow
+def test_retrieval_never_picks_a_marked_clip():
+    from dataclasses import replace
+
+    from gesture.library import load_library
+    from gesture.retrieval import GestureRetriever
+
+    builtin = load_library()
+    lib = GestureLibrary([replace(e, executable=False) if e.label == "HAND WAVE" else e
+                          for e in builtin])  # fmt: skip
+    retriever = GestureRetriever(lib)
+    assert "HAND WAVE" not in retriever.labels and len(retriever.labels) == len(builtin.labels) - 1
+    assert all(label != "HAND WAVE" for label, _ in retriever.rank("Hi! Let me wave to you."))
+    with pytest.raises(Exception, match="is executable"):
+        GestureRetriever(GestureLibrary([replace(e, executable=False) for e in builtin]))
