@@ -13,7 +13,9 @@ from __future__ import annotations
 import argparse
 import base64
 import json
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import tempfile
@@ -75,24 +77,27 @@ def main() -> None:
         files.append(str(args.recording.with_suffix(".rbl")))
     server = subprocess.Popen(["rerun", "--serve-web", *files, "--web-viewer-port",
                                str(web), "--port", str(grpc)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)  # fmt: skip
     source = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy", safe="")
     with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
         chrome = subprocess.Popen([browser, "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
                                    "--enable-unsafe-swiftshader", *_NO_THROTTLING, f"--window-size={width},{height}",
                                    f"--remote-debugging-port={devtools}", f"--user-data-dir={profile}",
                                    f"http://127.0.0.1:{web}/?url={source}"],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                  start_new_session=True)  # fmt: skip
         try:
             pages = wait_for_json(f"http://127.0.0.1:{devtools}/json/list", 30)
             page = next(t for t in pages if t.get("type") == "page")
             time.sleep(args.wait)
             args.out.write_bytes(capture(page["webSocketDebuggerUrl"], width, height))
         finally:
-            chrome.terminate()
-            server.terminate()
-            chrome.wait(10)
-            server.wait(10)
+            # `rerun` is a launcher: its viewer binary and chromium's helpers are children, so
+            # the whole process groups go.
+            for proc in (chrome, server):
+                os.killpg(proc.pid, signal.SIGTERM)
+                proc.wait(10)
     print(json.dumps({"recording": str(args.recording), "screenshot": str(args.out)}))
 
 

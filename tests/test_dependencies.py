@@ -58,5 +58,5 @@ def test_package_imports_resolve_to_declared_dependencies():
     assert _undeclared(["agent", "control", "gesture", "prompts"], _declared()) == []
 
 
-def test_test_imports_resolve_to_declared_or_dev_dependencies():
-    assert _undeclared(["tests"], _declared("dev")) == []
+def test_test_and_script_imports_resolve_to_declared_or_dev_dependencies():
+    assert _undeclared(["tests", "scripts"], _declared("dev")) == []
