@@ -56,6 +56,7 @@ class _Done:
     preset: str
     metrics: dict | None
     error: str = ""
+    warnings: tuple[str, ...] = ()  # e.g. a stance foot the IK cannot bring to the floor
 
 
 def _job(src: str, dst: str, config: RetargetConfig, csv: bool) -> _Done:
@@ -68,7 +69,8 @@ def _job(src: str, dst: str, config: RetargetConfig, csv: bool) -> _Done:
         result.motion.save(dst)
         if csv:
             save_csv(result.motion, Path(dst).with_suffix(".csv"))
-        return _Done(src, dst, result.metrics.frames, result.preset, result.metrics.as_dict())
+        return _Done(src, dst, result.metrics.frames, result.preset, result.metrics.as_dict(),
+                     warnings=tuple(result.warnings))  # fmt: skip
     except UserError as exc:
         return _Done(src, dst, 0, "", None, str(exc))
 
@@ -93,6 +95,12 @@ def _table(done: list[_Done], title: str) -> Table:
         table.add_row("[bold]mean[/]", "", str(sum(d.frames for d in ok)),
                       *(f"{mean[k]:g}" for k in METRIC_KEYS))  # fmt: skip
     return table
+
+
+def _print_warnings(done: list[_Done]) -> None:
+    for d in done:
+        for line in d.warnings:
+            console.print(f"[yellow]warning:[/] {line}")  # each names its file
 
 
 def retarget(
@@ -134,6 +142,7 @@ def retarget(
         if done.metrics is None:
             raise RetargetError(done.error)
         console.print(_table([done], f"{source.name} -> {out}"))
+        _print_warnings([done])
         return
     files = _bvh_files([source])
     if out.suffix.lower() == ".npz":
@@ -152,6 +161,7 @@ def retarget(
                 bar.update(task, advance=1, description=f"retargeting {Path(d.source).name}")
     done.sort(key=lambda d: d.source)
     console.print(_table(done, f"{len(files)} clips -> {out}"))
+    _print_warnings(done)
     failed = [d for d in done if d.metrics is None]
     for d in failed:
         console.print(f"[red]error:[/] {d.error}")
