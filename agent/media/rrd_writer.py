@@ -40,8 +40,8 @@ REFERENCE = "world/reference"
 _VISUAL_GROUP = 2  # the menagerie puts visual meshes in geom group 2
 _ROBOT_COLOR = (190, 190, 200, 255)
 # The 3D eye: the whole standing G1 (1.3 m) from its front left, a three-quarter view.
-_EYE_POSITION = (2.2, 1.6, 1.35)
-_EYE_TARGET = (0.0, 0.0, 0.7)
+_EYE_POSITION = (1.7, 1.2, 1.25)
+_EYE_TARGET = (0.0, 0.0, 0.72)
 _GHOST_COLOR = (80, 170, 255, 70)
 
 
