@@ -13,9 +13,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-import json  # noqa: E402
+import json
 
-from seg_fixtures import NAMING_ROWS, naming_files, write_seg  # noqa: E402
+from seg_fixtures import NAMING_ROWS, naming_files, write_seg
 
 # Retrieval cases for the imported labels (quotes and commas in them) and two with no gesture.
 CASES = [

@@ -13,7 +13,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from bvh_fixtures import (  # noqa: E402 - the fixtures live with the tests
+from bvh_fixtures import (
     gesture_clip,
     lafan_spec,
     one_sided_crouch_clip,

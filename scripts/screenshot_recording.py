@@ -2,9 +2,9 @@
 
     python scripts/screenshot_recording.py say.rrd -o say.png [--wait 40]
 
-It serves FILE (and its layout, FILE.rbl, when there is one) with `rerun --serve-web`, opens the viewer in Debian's `chromium` (software WebGL)
-and captures the page over the DevTools protocol once the viewer has had `--wait` seconds to load
-and lay out the recording's blueprint. This is how the default view of a recording is checked:
+It serves FILE (and its layout, FILE.rbl, when there is one) with `rerun --serve-web`, opens
+the viewer in Debian's `chromium` (software WebGL) and captures the page over the DevTools
+protocol once the viewer has had `--wait` seconds to load and lay out the recording's blueprint. This is how the default view of a recording is checked:
 the 3D eye, the panels and the plot legends exactly as a reviewer first sees them.
 """
 

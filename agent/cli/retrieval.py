@@ -119,10 +119,17 @@ def bench_retrieval(
                                            help="Override the calibrated NONE threshold."),
     json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON (last line)."),
     show_misses: bool = typer.Option(False, "--misses", help="List the cases answered wrong."),
+    split: str = typer.Option("test", "--split", help="With the shipped cases: the split of the "
+                              "project's evaluation sets to report (calibration, validation, "
+                              "test) under test_split."),
 ):  # fmt: skip
-    """Top-1/top-5 retrieval, NONE precision, label variety and speed on a labelled set."""
+    """Top-1/top-5 retrieval, NONE precision, label variety and speed on a labelled set.
+
+    With the shipped cases it also reports the project's evaluation sets on one split: plain
+    conversation (none_recall_plain), lexical traps (none_recall_traps) and the labelled cases.
+    """
     from gesture.library import load_library
-    from gesture.retrieval import bench_metrics, load_cases, misses, run_cases
+    from gesture.retrieval import bench_metrics, eval_metrics, load_cases, misses, run_cases
 
     lib = load_library(library)
     rows = load_cases(cases, lib.labels)  # a bad file fails before the models load
@@ -130,6 +137,11 @@ def bench_retrieval(
     with console.status(f"retrieving {len(rows)} cases"):
         outcomes = run_cases(r, rows)
     metrics = bench_metrics(r, outcomes)
+    if cases is None and library is None:
+        with console.status(f"retrieving the evaluation sets' {split} split"):
+            held_out = eval_metrics(r, split)
+        metrics.update(none_recall_plain=held_out["none_recall_plain"],
+                       none_recall_traps=held_out["none_recall_traps"], test_split=held_out)
     if show_misses:
         for o in misses(outcomes):
             console.print(f"line {o.case.line}: {o.case.text!r}: {o.case.label} -> "

@@ -128,7 +128,7 @@ def _clip_job(job: tuple[str, str, str, str, ClipCheck]) -> dict:
         record.update(_process_clip(Path(path), Path(work) / f"{name}.npz", check), ok=True)
     except UserError as exc:
         record.update(ok=False, reason=str(exc))
-    except Exception as exc:  # noqa: BLE001 - a bug on one file must not lose the other 543
+    except Exception as exc:
         record.update(ok=False, reason=f"{type(exc).__name__}: {exc}")
     return record
 

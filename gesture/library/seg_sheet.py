@@ -61,7 +61,7 @@ def read_seg_list(xlsx: str | Path) -> tuple[list[SegRow], list[SegIssue]]:
         raise LibraryError(f"SeG list not found: {xlsx}")
     try:
         book = openpyxl.load_workbook(xlsx, read_only=True, data_only=True)
-    except Exception as exc:  # noqa: BLE001 - openpyxl raises zipfile/KeyError/... variants
+    except Exception as exc:
         raise LibraryError(f"{xlsx} is not a readable .xlsx workbook ({exc})") from None
     try:
         if SEG_SHEET not in book.sheetnames:

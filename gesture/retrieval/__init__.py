@@ -31,6 +31,7 @@ from gesture.retrieval.bench import (
 from gesture.retrieval.config import RetrievalConfig
 from gesture.retrieval.embedder import Embedder, Encoded, embedder_path, get_embedder
 from gesture.retrieval.errors import RetrievalError
+from gesture.retrieval.eval_sets import SPLITS, eval_metrics, load_eval_sets, split_of
 from gesture.retrieval.index import (
     BUILTIN_PARAPHRASES,
     CACHE_ENV,
@@ -60,6 +61,10 @@ from gesture.retrieval.text import (
 )
 
 __all__ = [
+    "SPLITS",
+    "eval_metrics",
+    "load_eval_sets",
+    "split_of",
     "BUILTIN_PARAPHRASES",
     "CACHE_ENV",
     "CACHE_FILE",

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from seg_fixtures import NAMING_ROWS, OPEN, RAISE, ROWS, STILL, bvh_text, naming_files, write_seg
 
 from control.robot import joint_limits
 from gesture.library import (
@@ -27,7 +28,6 @@ from gesture.library import (
     soft_limit,
 )
 from gesture.library.seg_import import WORK_DIR
-from seg_fixtures import NAMING_ROWS, OPEN, RAISE, ROWS, STILL, bvh_text, naming_files, write_seg
 
 LABELS = ["EYE 'TELESCOPE'", "THUMB, FOREFINGER AND LITTLE-FINGER RAISE", "PALMS UP-HIGH",
           "ARMS WELCOME", "FINGERS 'FIVE'", "HAND WAVE"]  # fmt: skip
@@ -168,14 +168,15 @@ def test_cli_summarizes_and_exits_0_or_2(tmp_path):
     seg = write_seg(tmp_path / "a", NAMING_ROWS[5:8], {
         "HAND_WAVE-1.bvh": bvh_text(RAISE, STILL), "HAND_WAVE-2.bvh": "HIERARCHY\n"})  # fmt: skip
     cmd = [sys.executable, "-m", "agent.cli", "library", "import-seg"]
-    run = subprocess.run([*cmd, str(seg), "-o", str(tmp_path / "out"), "--no-check",
-                          "--workers", "1"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    run = subprocess.run([*cmd, str(seg), "-o", str(tmp_path / "out"), "--no-check", "--workers",
+                          "1"], capture_output=True, text=True, timeout=300,
+                         check=False)  # fmt: skip
     assert run.returncode == 0, run.stderr
     assert "HAND_WAVE-2.bvh" in run.stderr and "no file:" in run.stderr  # ARMS CROSS
     assert "clips imported" in run.stderr
     broken = write_seg(tmp_path / "b", NAMING_ROWS[5:6], {"HAND_WAVE-1.bvh": "HIERARCHY\n"})
     run = subprocess.run([*cmd, str(broken), "-o", str(tmp_path / "out_b"), "--no-check"],
-                         capture_output=True, text=True, timeout=300)  # fmt: skip
+                         capture_output=True, text=True, timeout=300, check=False)  # fmt: skip
     assert run.returncode == 2
     assert "nothing of" in run.stderr.splitlines()[-1]
 
