@@ -20,6 +20,8 @@ from gesture.mocap.ik_model import joint_limits
 from gesture.mocap.metrics import clip_metrics, measure_kinematics
 from gesture.mocap.postprocess import ground_offset
 
+pytestmark = pytest.mark.slow  # every test solves the IK over whole takes
+
 SOURCE_RATE = RetargetConfig(output_fps=None)
 
 
