@@ -69,10 +69,10 @@ class RobotReady:
         q1 = soft_limit(q0, self.lo, self.hi, self.knee)
         q2 = self.clearance.clear(q1)
         q3 = soft_limit(q2, self.lo, self.hi, self.knee)
-        changed = np.abs(q1 - q0).max(axis=0) > 1e-3
+        change = np.abs(q1 - q0).max(axis=0)  # per joint
         report = ReadyReport(
-            limited_joints=tuple(j for j, c in zip(G1_JOINTS, changed) if c),
-            max_limit_change_rad=round(float(np.abs(q1 - q0).max(initial=0.0)), 4),
+            limited_joints=tuple(j for j, c in zip(G1_JOINTS, change) if c > 1e-3),
+            max_limit_change_rad=round(float(change.max(initial=0.0)), 4),
             max_clearance_change_rad=round(float(np.abs(q3 - q1).max(initial=0.0)), 4),
         )  # fmt: skip
         ready = G1Motion(motion.fps, motion.root_pos.copy(), motion.root_quat.copy(), q3,

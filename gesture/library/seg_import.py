@@ -93,26 +93,39 @@ class ClipCheck:
     controller: str | None = "policy"
 
 
-_READY = None  # per worker process: the clearance guard loads once
+class _WorkerTools:
+    """What every clip of a worker process uses, loaded once per process (MuJoCo models)."""
+
+    def __init__(self) -> None:
+        from control.clearance import SelfCollisionChecker
+        from gesture.library.phases import HandKinematics
+        from gesture.library.robot_ready import RobotReady
+
+        self.ready = RobotReady()
+        self.checker = SelfCollisionChecker()
+        self.kinematics = HandKinematics()
+
+
+_TOOLS: _WorkerTools | None = None
 
 
 def _process_clip(path: Path, out_npz: Path, check: ClipCheck) -> dict:
     """Retarget, make robot-ready, detect phases, execute; the motion goes to `out_npz`."""
-    global _READY
+    global _TOOLS
     from gesture.library.phases import detect_phases
-    from gesture.library.robot_ready import RobotReady
     from gesture.library.user_clips import motion_from_bvh
     from gesture.library.validation import ValidationOptions, validate_entry
 
     motion, _ = motion_from_bvh(path)
-    _READY = _READY or RobotReady()
-    motion, ready = _READY(motion)
-    phases = detect_phases(motion)
+    _TOOLS = _TOOLS or _WorkerTools()
+    motion, ready = _TOOLS.ready(motion)
+    phases = detect_phases(motion, _TOOLS.kinematics)
     record = {"phases": phases.to_dict(), "limited_joints": list(ready.limited_joints),
               "clearance_change_rad": ready.max_clearance_change_rad}  # fmt: skip
     if check.controller is not None:
         entry = GestureEntry(out_npz.stem, "CHECK", motion, phases)
-        report = validate_entry(entry, ValidationOptions(controller=check.controller))
+        report = validate_entry(entry, ValidationOptions(controller=check.controller),
+                                _TOOLS.checker)  # fmt: skip
         record.update(executable=not report.fell, check=report.summary())
     tmp = out_npz.with_name(out_npz.stem + ".tmp.npz")
     motion.save(tmp)

@@ -70,9 +70,10 @@ def match_clips(labels: list[str], files: list[Path]) -> ClipMatch:
             result.unmatched_files.append(path)
             continue
         found.setdefault(hit[0], []).append((hit[1], path))
+    claimable = set(by_key.values())  # a label that clashed with another claims no file
     for label in labels:
         if label not in found:
-            if label in by_key.values():
+            if label in claimable:
                 result.labels_without_files.append(label)
             continue
         used: set[int] = set()

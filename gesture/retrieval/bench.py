@@ -66,8 +66,10 @@ class CaseOutcome:
     seconds: float
 
 
-def load_cases(path: str | Path | None = None, labels: Sequence[str] | None = None) -> list[Case]:
-    """Cases `{"text", "label"}` of a JSONL file (default: the shipped set), labels checked."""
+def load_cases(path: str | Path | None = None, labels: Sequence[str] | None = None,
+               default_label: str | None = None) -> list[Case]:  # fmt: skip
+    """Cases `{"text", "label"}` of a JSONL file (default: the shipped set), labels checked;
+    with `default_label`, a line may leave its label out (`{"text"}`, e.g. a NONE-only set)."""
     path = Path(path) if path is not None else CASES_FILE
     try:
         lines = path.read_text(encoding="utf-8").splitlines()
@@ -82,7 +84,8 @@ def load_cases(path: str | Path | None = None, labels: Sequence[str] | None = No
             continue
         try:
             row = json.loads(line)
-            text, label = row["text"], row["label"]
+            text = row["text"]
+            label = row["label"] if default_label is None else row.get("label", default_label)
         except (ValueError, KeyError, TypeError):
             raise RetrievalError(f'{path}:{n}: expected a JSON object {{"text": ..., "label": '
                                  '...}}') from None  # fmt: skip

@@ -18,7 +18,6 @@ of each set through a retriever: `none_recall_plain`, `none_recall_traps`, `trap
 from __future__ import annotations
 
 import hashlib
-import json
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -40,24 +39,12 @@ def split_of(text: str) -> str:
     return SPLITS[0] if bucket < 4 else SPLITS[1] if bucket < 6 else SPLITS[2]
 
 
-def _plain_cases(path: Path) -> list[Case]:
-    cases = []
-    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            text = json.loads(line)["text"]
-        except (ValueError, KeyError, TypeError):
-            raise RetrievalError(f'{path}:{n}: expected a JSON object {{"text": ...}}') from None
-        cases.append(Case(str(text), NONE, n))
-    return cases
-
-
 def load_eval_sets(labels: Sequence[str], split: str | None = "test") -> dict[str, list[Case]]:
     """The three sets (plain, traps, labelled), restricted to one split (None: all of it)."""
     if split is not None and split not in SPLITS:
         raise RetrievalError(f"split must be one of {', '.join(SPLITS)}, not {split!r}")
-    sets = {"plain": _plain_cases(PLAIN_FILE), "traps": load_cases(TRAPS_FILE, labels),
+    sets = {"plain": load_cases(PLAIN_FILE, labels, default_label=NONE),
+            "traps": load_cases(TRAPS_FILE, labels),
             "labelled": load_cases(CASES_FILE, labels)}  # fmt: skip
     if split is None:
         return sets
