@@ -150,15 +150,6 @@ class WholeBodyID:
         return tau[:, idx.dof_adr]
 
 
-def feet_loaded(model: mujoco.MjModel, data: mujoco.MjData, feet: tuple[int, int]
-                ) -> tuple[bool, bool]:  # fmt: skip
-    """Which feet touch something (the floor) now."""
-    if data.ncon == 0:
-        return (False, False)
-    bodies = set(model.geom_bodyid[data.contact.geom[: data.ncon]].ravel().tolist())
-    return (feet[0] in bodies, feet[1] in bodies)
-
-
 class BaselineController:
     """PD + whole-body inverse dynamics; zero learned parameters."""
 
@@ -177,8 +168,7 @@ class BaselineController:
 
     def feed_forward(self, ref: ReferenceFrame) -> np.ndarray:
         sim = self.sim
-        loaded = feet_loaded(sim.model, sim.data, sim.index.feet)
-        return self.id.torques(sim.data.qpos, sim.data.qvel, ref, loaded)
+        return self.id.torques(sim.data.qpos, sim.data.qvel, ref, sim.feet_loaded())
 
     def targets(self, ref: ReferenceFrame) -> np.ndarray:
         """Servo targets (29,) for this control step."""

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from control.estimation import GRAVITY, RobotMeasurement
 from control.joints import NUM_JOINTS, home_pose
 from control.motion.rotations import quat_rotate
 from control.robot import CONTROL_DECIMATION, RobotConfig, RobotIndex, load_model, robot_contacts
@@ -171,6 +172,22 @@ class G1Sim:
     def body_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions (nbody,3) and wxyz orientations (nbody,4) of every body."""
         return self.data.xpos.copy(), self.data.xquat.copy()
+
+    def measurement(self) -> RobotMeasurement:
+        """What the real robot would report now: IMU in the pelvis and joint encoders."""
+        quat = self.root_quat
+        specific_force = self.data.qacc[:3] - GRAVITY  # world frame; +9.81 z standing still
+        conj = quat * np.array([1.0, -1.0, -1.0, -1.0])
+        return RobotMeasurement(quat, self.root_ang_vel_local, quat_rotate(conj, specific_force),
+                                self.joint_pos, self.joint_vel)  # fmt: skip
+
+    def feet_loaded(self) -> tuple[bool, bool]:
+        """Which feet touch something (the floor) now: the simulator's contacts."""
+        d = self.data
+        if d.ncon == 0:
+            return (False, False)
+        bodies = set(self.model.geom_bodyid[d.contact.geom[: d.ncon]].ravel().tolist())
+        return (self.index.feet[0] in bodies, self.index.feet[1] in bodies)
 
     def contacts(self) -> list[tuple[str, str, float]]:
         """Active robot-robot contacts (self-collisions)."""

@@ -5,6 +5,10 @@ it is at and the root offset that anchors the reference where the robot stands. 
 finished clips (every benchmark, training evaluation, replays) and the chat's streamed turns
 step through `Stepper.run`, so they feed the controller the same reference and the same
 feed-forward.
+
+A controller that reads an estimated state (`controller.observer`, control.controllers) gets
+its estimate from the Stepper: restarted from the robot's report at `anchor` / `restart_state`
+(after every reset) and advanced after every physics step.
 """
 
 from __future__ import annotations
@@ -36,10 +40,19 @@ class Stepper:
         self.reference = reference
         self.k = 0
         self.root_offset = np.zeros(3)
+        self.observer = getattr(controller, "observer", None)
+
+    def restart_state(self) -> None:
+        """The estimate starts anew where the robot stands (after a reset). Its frame is the
+        one the robot was reset in: the start pose is known, nothing true is read after it."""
+        if self.observer is not None:
+            self.observer.restart(tuple(self.sim.root_pos[:2]))
 
     def anchor(self) -> None:
         """Put the reference root's height where the robot's pelvis is now (x, y stay)."""
-        self.root_offset = self.sim.root_pos - self.reference.row(self.k)[:3]
+        self.restart_state()
+        robot = self.observer if self.observer is not None else self.sim
+        self.root_offset = robot.root_pos - self.reference.row(self.k)[:3]
         self.root_offset[:2] = 0.0
 
     def reference_qpos(self, k: int | None = None) -> np.ndarray:
@@ -51,6 +64,8 @@ class Stepper:
         k = self.k + 1
         frame = self.reference.frame(k, self.root_offset)
         result = self.sim.step(self.controller.targets(frame))
+        if self.observer is not None and not (result.fell or result.unstable):
+            self.observer.sync(self.sim.control_dt)
         self.k = k
         return Step(k, frame, result)
 

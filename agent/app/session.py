@@ -241,6 +241,7 @@ class Session:
         stance[list(LEG_JOINTS)] = home_pose()[list(LEG_JOINTS)]
         self.sim.reset(stance)
         self.controller.reset()
+        self.stepper.restart_state()
 
     def idle(self, seconds: float) -> None:
         """The robot stands at rest for `seconds` of session time."""

@@ -1,0 +1,235 @@
+"""The base state a real G1 can know: IMU plus leg kinematics, through a linear Kalman filter.
+
+The robot reports joint encoders and an IMU in the pelvis (orientation, gyro, accelerometer),
+never its base position or linear velocity. `BaseEstimator` gives those from what it reports:
+
+- orientation and angular velocity are the IMU's,
+- the pelvis position and velocity p, v are a linear Kalman filter's state. It predicts with the
+  accelerometer's specific force turned into world acceleration (R a_imu + g) and corrects with
+  the leg kinematics of the stance feet: a foot in stance stays where it touched down, so
+  p = f - R r(q) and v = -(J(q) dq + w x R r) for that foot's latched world point f and its
+  position r relative to the pelvis (MuJoCo's forward kinematics on the measured joints).
+- A foot is in stance while its estimated sole is within `STANCE_HEIGHT` of the floor; a foot
+  that lands is latched where it landed.
+
+`EstimatedRobot` is what the controllers read instead of the simulator: a MuJoCo model and a
+`data` whose qpos / qvel / body poses are the measured joints and the estimated base, with the
+same accessors as control.sim.G1Sim (joint_pos, root_pos, feet_loaded, ...). The in-process
+sim path and the DDS bridge both feed it a `RobotMeasurement`, so every benchmark measures the
+controller a real G1 can run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from control.joints import NUM_JOINTS
+from control.motion.rotations import quat_normalize, quat_to_matrix
+from control.robot import CONTROL_DT, RobotIndex
+
+GRAVITY = np.array([0.0, 0.0, -9.81])
+STANCE_HEIGHT = 0.03  # m: a sole this close to the floor carries weight
+_SOLE_RADIUS = 0.005
+
+
+@dataclass(frozen=True)
+class RobotMeasurement:
+    """What the robot reports at one instant (LowState, or the simulator's sensors)."""
+
+    quat: np.ndarray  # (4,) wxyz pelvis orientation from the IMU
+    gyro: np.ndarray  # (3,) rad/s, pelvis frame
+    accel: np.ndarray  # (3,) m/s^2 specific force, pelvis frame (+9.81 z standing still)
+    joint_pos: np.ndarray  # (29,) G1_JOINTS order
+    joint_vel: np.ndarray  # (29,)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    accel_noise: float = 2.0  # m/s^2: the prediction's process noise
+    position_noise: float = 0.003  # m: leg-kinematics position measurement
+    velocity_noise: float = 0.05  # m/s: leg-kinematics velocity measurement
+
+
+class BaseEstimator:
+    """Pelvis position and velocity from IMU and stance-leg kinematics (module docstring)."""
+
+    def __init__(self, model: mujoco.MjModel, config: EstimatorConfig = EstimatorConfig()):
+        self.model = model
+        self.config = config
+        self.index = RobotIndex.of(model)
+        self._kin = mujoco.MjData(model)  # pelvis at the origin, for the feet relative to it
+        self._soles = [self._sole_geoms(foot) for foot in self.index.feet]
+        self.x = np.zeros(6)  # p, v (world)
+        self.P = np.eye(6)
+        self.latched: list[np.ndarray | None] = [None, None]
+        self.stance = (True, True)
+        self._jacp = np.zeros((3, model.nv))
+
+    def _sole_geoms(self, body: int) -> np.ndarray:
+        m = self.model
+        return np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] == body
+                         and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE])  # fmt: skip
+
+    def _relative(self, meas: RobotMeasurement) -> tuple[list[np.ndarray], list[np.ndarray], list[float]]:
+        """Per foot: its point relative to the pelvis (world axes), that point's velocity from
+        the joints and the base rotation, and its lowest sole's height above the pelvis."""
+        d, idx = self._kin, self.index
+        d.qpos[:3] = 0.0
+        d.qpos[3:7] = quat_normalize(meas.quat)
+        d.qpos[idx.qpos_adr] = meas.joint_pos
+        d.qvel[:] = 0.0
+        d.qvel[3:6] = meas.gyro
+        d.qvel[idx.dof_adr] = meas.joint_vel
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+        pos, vel, low = [], [], []
+        for foot, soles in zip(idx.feet, self._soles):
+            point = d.xpos[foot].copy()
+            mujoco.mj_jac(self.model, d, self._jacp, None, point, foot)
+            pos.append(point)
+            vel.append(self._jacp @ d.qvel)
+            low.append(float(d.geom_xpos[soles, 2].min()) - _SOLE_RADIUS)
+        return pos, vel, low
+
+    def reset(self, meas: RobotMeasurement, xy: tuple[float, float] = (0.0, 0.0)) -> None:
+        """Start standing: the lowest sole on the floor, the pelvis above (x, y)."""
+        pos, _, low = self._relative(meas)
+        p = np.array([xy[0], xy[1], -min(low)])
+        self.x = np.concatenate([p, np.zeros(3)])
+        self.P = np.diag([1e-4] * 3 + [1e-2] * 3)
+        self.latched = [p + r for r in pos]
+        self.stance = (True, True)
+
+    def update(self, meas: RobotMeasurement, dt: float) -> None:
+        """One filter step: predict over `dt` with the IMU, correct with the stance feet."""
+        c = self.config
+        R = quat_to_matrix(quat_normalize(meas.quat))
+        a = R @ meas.accel + GRAVITY
+        F = np.eye(6)
+        F[:3, 3:] = dt * np.eye(3)
+        self.x = F @ self.x + np.concatenate([0.5 * dt * dt * a, dt * a])
+        G = np.vstack([0.5 * dt * dt * np.eye(3), dt * np.eye(3)])
+        self.P = F @ self.P @ F.T + (c.accel_noise**2) * (G @ G.T)
+        pos, vel, low = self._relative(meas)
+        stance = []
+        for i in range(2):
+            sole_z = self.x[2] + low[i]
+            on_floor = sole_z < STANCE_HEIGHT
+            if on_floor and self.latched[i] is None:  # touched down: latch where it landed
+                self.latched[i] = self.x[:3] + pos[i] - np.array([0.0, 0.0, sole_z])
+            elif not on_floor:
+                self.latched[i] = None
+            stance.append(self.latched[i] is not None)
+        self.stance = (stance[0], stance[1])
+        for i in range(2):
+            if self.latched[i] is not None:
+                self._correct(self.latched[i] - pos[i], -vel[i])
+
+    def _correct(self, p_meas: np.ndarray, v_meas: np.ndarray) -> None:
+        c = self.config
+        Rm = np.diag([c.position_noise**2] * 3 + [c.velocity_noise**2] * 3)
+        S = self.P + Rm
+        K = self.P @ np.linalg.inv(S)
+        self.x = self.x + K @ (np.concatenate([p_meas, v_meas]) - self.x)
+        self.P = (np.eye(6) - K) @ self.P
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.x[:3].copy()
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.x[3:].copy()
+
+
+class EstimatedRobot:
+    """The robot as its controller knows it: measured joints, IMU and estimated base.
+
+    Duck-types the read side of control.sim.G1Sim (model, data, index, config, joint_pos,
+    joint_vel, root_pos, root_quat, root_lin_vel, root_ang_vel_local, feet_loaded) so every
+    controller runs on it unchanged.
+    """
+
+    def __init__(self, model: mujoco.MjModel, config, source=None,
+                 estimator: EstimatorConfig = EstimatorConfig()):  # fmt: skip
+        """`source.measurement()` gives the robot's report (`sync`); `config` is the
+        control.sim.SimConfig whose gain set the controllers read."""
+        self.model = model
+        self.config = config
+        self.source = source
+        self.data = mujoco.MjData(model)
+        self.index = RobotIndex.of(model)
+        self.estimator = BaseEstimator(model, estimator)
+        self.measurement: RobotMeasurement | None = None
+
+    def restart(self, xy: tuple[float, float] = (0.0, 0.0)) -> None:
+        """Start estimating anew from the source's report, the pelvis above (x, y)."""
+        self.reset(self.source.measurement(), xy)
+
+    def sync(self, dt: float) -> None:
+        """One estimator step on the source's latest report, `dt` after the previous one."""
+        self.update(self.source.measurement(), dt)
+
+    def reset(self, meas: RobotMeasurement, xy: tuple[float, float] = (0.0, 0.0)) -> None:
+        self.estimator.reset(meas, xy)
+        self._publish(meas)
+
+    def update(self, meas: RobotMeasurement, dt: float) -> None:
+        if self.measurement is None:
+            self.reset(meas)
+            return
+        self.estimator.update(meas, dt)
+        self._publish(meas)
+
+    def _publish(self, meas: RobotMeasurement) -> None:
+        """Write the estimate into `data` and run the kinematics the controllers read."""
+        self.measurement = meas
+        d, idx, est = self.data, self.index, self.estimator
+        d.qpos[:3] = est.x[:3]
+        d.qpos[3:7] = quat_normalize(meas.quat)
+        d.qpos[idx.qpos_adr] = meas.joint_pos
+        d.qvel[:3] = est.x[3:]
+        d.qvel[3:6] = meas.gyro
+        d.qvel[idx.dof_adr] = meas.joint_vel
+        mujoco.mj_kinematics(self.model, d)
+
+    def feet_loaded(self) -> tuple[bool, bool]:
+        return self.estimator.stance
+
+    @property
+    def control_dt(self) -> float:
+        return getattr(self.source, "control_dt", CONTROL_DT)
+
+    @property
+    def joint_pos(self) -> np.ndarray:
+        return self.data.qpos[self.index.qpos_adr].copy()
+
+    @property
+    def joint_vel(self) -> np.ndarray:
+        return self.data.qvel[self.index.dof_adr].copy()
+
+    @property
+    def root_pos(self) -> np.ndarray:
+        return self.data.qpos[:3].copy()
+
+    @property
+    def root_quat(self) -> np.ndarray:
+        return self.data.qpos[3:7].copy()
+
+    @property
+    def root_lin_vel(self) -> np.ndarray:
+        return self.data.qvel[:3].copy()
+
+    @property
+    def root_ang_vel_local(self) -> np.ndarray:
+        return self.data.qvel[3:6].copy()
+
+
+def check_measurement(meas: RobotMeasurement) -> bool:
+    """True when every reported value is finite and the shapes are the G1's."""
+    parts = (meas.quat, meas.gyro, meas.accel, meas.joint_pos, meas.joint_vel)
+    shapes = ((4,), (3,), (3,), (NUM_JOINTS,), (NUM_JOINTS,))
+    return all(np.shape(p) == s and np.all(np.isfinite(p)) for p, s in zip(parts, shapes))
