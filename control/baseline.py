@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from control.command import MotorTargets
 from control.joints import GainSet, gains
 from control.motion.rotations import quat_conj, quat_mul, quat_to_rotvec, rotvec_between
 from control.reference import ReferenceFrame
@@ -170,10 +171,14 @@ class BaselineController:
         sim = self.sim
         return self.id.torques(sim.data.qpos, sim.data.qvel, ref, sim.feet_loaded())
 
+    def motor_targets(self, ref: ReferenceFrame) -> MotorTargets:
+        """The reference as PD targets, the inverse dynamics as the feed-forward torque."""
+        tau = self.feed_forward(ref) if self.config.feed_forward else np.zeros_like(ref.joint_pos)
+        return MotorTargets(ref.joint_pos, ref.joint_vel, tau)
+
     def targets(self, ref: ReferenceFrame) -> np.ndarray:
         """Servo targets (29,) for this control step."""
-        return servo_targets(ref, self.kp, self.kd,
-                             self.feed_forward(ref) if self.config.feed_forward else None)  # fmt: skip
+        return self.motor_targets(ref).servo_targets(self.kp, self.kd)
 
 
 def servo_targets(ref: ReferenceFrame, kp: np.ndarray, kd: np.ndarray,
@@ -196,6 +201,9 @@ class PDController:
 
     def reset(self) -> None:
         """Stateless."""
+
+    def motor_targets(self, ref: ReferenceFrame) -> MotorTargets:
+        return MotorTargets(ref.joint_pos, ref.joint_vel, np.zeros_like(ref.joint_pos))
 
     def targets(self, ref: ReferenceFrame) -> np.ndarray:
         return servo_targets(ref, self.kp, self.kd, None)

@@ -12,7 +12,8 @@ import mujoco
 import numpy as np
 
 from control.estimation import GRAVITY, RobotMeasurement
-from control.joints import NUM_JOINTS, home_pose
+from control.command import MotorTargets
+from control.joints import NUM_JOINTS, gains, home_pose
 from control.motion.rotations import quat_rotate
 from control.robot import CONTROL_DECIMATION, RobotConfig, RobotIndex, load_model, robot_contacts
 
@@ -57,6 +58,8 @@ class G1Sim:
         self._unstable = False
         self._fell = False
         self.latency_substeps = 0  # physics substeps before new targets take effect
+        g = gains(self.config.robot.gain_set)
+        self._kp, self._kd = g.kp, g.kd
         self.reset()
 
     # ------------------------------------------------------------------ reset and stepping
@@ -111,6 +114,10 @@ class G1Sim:
         elif not self._fell:
             self._fell = self._check_fall()
         return StepResult(time=self.data.time, fell=self._fell, unstable=self._unstable)
+
+    def step_motors(self, targets: MotorTargets) -> StepResult:
+        """One control period of the motor law under the robot's gains (control.command)."""
+        return self.step(targets.servo_targets(self._kp, self._kd))
 
     def _bad_state_warnings(self) -> int:
         return int(self.data.warning.number[_BAD_STATE_WARNINGS].sum())

@@ -6,7 +6,8 @@ finished clips (every benchmark, training evaluation, replays) and the chat's st
 step through `Stepper.run`, so they feed the controller the same reference and the same
 feed-forward.
 
-A controller that reads an estimated state (`controller.observer`, control.controllers) gets
+Every controller's MotorTargets pass control.safety's TargetFilter (joint ranges, speed) on
+the way to the robot. A controller that reads an estimated state (`controller.observer`, control.controllers) gets
 its estimate from the Stepper: restarted from the robot's report at `anchor` / `restart_state`
 (after every reset) and advanced after every physics step.
 """
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from control.reference import ReferenceFrame, ReferenceStream
+from control.safety import TargetFilter
 from control.sim import G1Sim, StepResult
 
 
@@ -41,10 +43,12 @@ class Stepper:
         self.k = 0
         self.root_offset = np.zeros(3)
         self.observer = getattr(controller, "observer", None)
+        self.safety = TargetFilter(dt=sim.control_dt)
 
     def restart_state(self) -> None:
         """The estimate starts anew where the robot stands (after a reset). Its frame is the
         one the robot was reset in: the start pose is known, nothing true is read after it."""
+        self.safety.reset()
         if self.observer is not None:
             self.observer.restart(tuple(self.sim.root_pos[:2]))
 
@@ -63,7 +67,7 @@ class Stepper:
         """Advance one frame: the controller tracks the next reference frame."""
         k = self.k + 1
         frame = self.reference.frame(k, self.root_offset)
-        result = self.sim.step(self.controller.targets(frame))
+        result = self.sim.step_motors(self.safety(self.controller.motor_targets(frame)))
         if self.observer is not None and not (result.fell or result.unstable):
             self.observer.sync(self.sim.control_dt)
         self.k = k

@@ -22,6 +22,7 @@ manager (or call `close()`).
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -75,6 +76,11 @@ class SessionConfig:
     # under load one thread is better, since a spinning llama.cpp thread fights the others.
     llm_threads: int = 2
     robot: RobotConfig = RobotConfig()
+    # "sim" (the in-process MuJoCo G1) or "dds[:INTERFACE]" (a G1 over Unitree's DDS topics:
+    # the robot, or `g1talk robot sim` on lo); a non-loopback interface needs real_robot.
+    link: str = "sim"
+    dds_domain: int | None = None  # None: 1 on lo, 0 elsewhere (the robot's)
+    real_robot: bool = False
 
 
 class Session:
@@ -88,7 +94,8 @@ class Session:
         """`synthesizer` / `llm`: already loaded models to use instead of loading new ones."""
         self.config = config
         self.report = report or (lambda message: print(message, file=sys.stderr))
-        self.sim = G1Sim(SimConfig(robot=config.robot))
+        self.sim = open_robot(config)
+        self.sim_is_robot = config.link != "sim"
         kwargs = {"checkpoint": config.checkpoint} if config.controller == "policy" else {}
         self.controller = make_controller(config.controller, self.sim, **kwargs)
         self.tts = get_tts(config.voice)
@@ -108,11 +115,16 @@ class Session:
         self.falls = 0
         self.events: list[tuple[float, str, str]] = []  # (time, kind, text)
         self._frames_since_flush = 0
+        # (reference qpos, robot joint_pos) per frame when a list: bench dds compares runs.
+        self.trace: list | None = None
         self._wall0: float | None = None  # real-time: wall clock of session time 0
         self._closed = False
         # One thread per stage (text, speech, motion), kept for the whole session: a new thread
         # per stage and turn made the C allocator hand out fresh arenas, turn after turn.
-        self.stage_pool = ThreadPoolExecutor(3, thread_name_prefix="g1talk-stage")
+        # On a DDS robot the stages yield the CPU to the control threads and the robot
+        # (a nicer thread priority; the 500 Hz command loop keeps the default).
+        self.stage_pool = ThreadPoolExecutor(3, thread_name_prefix="g1talk-stage",
+                                             initializer=_yield_cpu if self.sim_is_robot else None)
         self._stop = threading.Event()  # stops the stepping (Ctrl-C, errors, stop())
         self._turn: Turn | None = None
         # The robot starts at rest, standing; the reference root is anchored where it stands.
@@ -142,8 +154,10 @@ class Session:
     @property
     def llm(self):
         if self._llm is None:
+            # On a DDS robot one LLM thread: two would take both cores from the control loop.
+            threads = 1 if self.sim_is_robot else self.config.llm_threads
             self._llm = LocalLLM(LLMConfig(model=self.config.model, style=self.config.prompt_style,
-                                           threads=self.config.llm_threads,
+                                           threads=threads,
                                            seed=self.config.seed))  # fmt: skip
         return self._llm
 
@@ -174,6 +188,8 @@ class Session:
             self.recorder.log_event(t, text, level=level, kind=kind)
 
     def _log_frame(self, k: int) -> None:
+        if self.trace is not None:
+            self.trace.append((self.stepper.reference_qpos(k), self.sim.joint_pos))
         if self.recorder is None:
             return
         self.recorder.log_frame(k / FPS, self.sim.data, self.stepper.reference_qpos(k))
@@ -311,6 +327,9 @@ class Session:
                 self.log_event(self.time, f"session end: {len(self.turns)} turns, "
                                f"{self.falls} falls", kind="session")  # fmt: skip
         finally:
+            close_robot = getattr(self.sim, "close", None)
+            if close_robot is not None:  # a robot on DDS: damp it before anything else
+                close_robot()
             self.stage_pool.shutdown(wait=False, cancel_futures=True)
             if self.player is not None:
                 self.player.wait()
@@ -322,6 +341,45 @@ class Session:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self.close(graceful=exc_type is None)
+
+
+REAL_ROBOT_CHECKLIST = (
+    "Before g1talk drives a real G1:\n"
+    "  1. the robot hangs in its gantry, feet just touching the floor, space around it clear;\n"
+    "  2. its own controller is released: debug mode on the remote (L2+R2, then L2+A), or the\n"
+    "     SDK's motion-switcher service;\n"
+    "  3. someone holds the emergency stop; Ctrl-C damps every motor.")
+
+
+STAGE_NICENESS = 10
+
+
+def _yield_cpu() -> None:
+    """Lower this thread's scheduling priority (Linux: nice is per thread; no-op elsewhere)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), STAGE_NICENESS)
+    except (AttributeError, OSError):
+        pass
+
+
+def open_robot(config: SessionConfig):
+    """The session's robot: the in-process sim, or a G1 on DDS (connected, not yet ramped)."""
+    if config.link == "sim":
+        return G1Sim(SimConfig(robot=config.robot))
+    if not (config.link == "dds" or config.link.startswith("dds:")):
+        raise SessionError(f"--robot {config.link!r}: use sim, dds or dds:INTERFACE")
+    from control.unitree.bridge import DdsRobot
+    from control.unitree.channel import DdsConfig
+
+    dds = DdsConfig.parse(config.link, config.dds_domain)
+    if not dds.loopback and not config.real_robot:
+        raise SessionError(f"--robot {config.link} drives a real robot: check this, then add "
+                           f"--real-robot.\n{REAL_ROBOT_CHECKLIST}")  # fmt: skip
+    if not dds.loopback:
+        print(REAL_ROBOT_CHECKLIST, file=sys.stderr)
+    robot = DdsRobot(dds, SimConfig(robot=config.robot))
+    robot.connect()
+    return robot
 
 
 _SYNTHESIZERS: dict[tuple, object] = {}

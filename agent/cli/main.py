@@ -61,6 +61,7 @@ def _register_commands() -> None:
             render,
             retarget,
             retrieval,
+            robot,
             rvq,
             sim,
             speech,
@@ -76,7 +77,7 @@ def _register_commands() -> None:
                          "osmesa or glfw, or unset it\n")  # fmt: skip
         sys.exit(2)
     for concern in (sim, speech, tracker, rvq, gpt, library, retrieval, gesture, retarget, render,
-                    data, doctor, talk):
+                    data, doctor, talk, robot):
         concern.register(app, bench_app, train_app)
 
 
@@ -113,7 +114,8 @@ def main() -> None:
         code = app(standalone_mode=False)
     except UserError as exc:
         typer.echo(f"error: {exc}", err=True)
-        sys.exit(EXIT_USAGE)
+        # A fault on the robot (damped by the watchdog) is a failure, not a usage error.
+        sys.exit(getattr(exc, "exit_code", EXIT_USAGE))
     except KeyboardInterrupt:  # before typer's own handling took over
         code = EXIT_INTERRUPTED
     except typer.Abort:  # click's answer to Ctrl-C at a prompt

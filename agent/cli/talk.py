@@ -43,7 +43,8 @@ def _check_out(path: Path, flag: str, suffix: str) -> Path:
 
 
 def _config(controller: str, model: str | None, voice: Path | None, library: Path | None,
-            realtime: bool, beats: bool = True, seed: int = 0, prompt_style: str | None = None):
+            realtime: bool, beats: bool = True, seed: int = 0, prompt_style: str | None = None,
+            link: tuple = ("sim", None, False)):
     from agent.app.session import SessionConfig
     from control.controllers import CONTROLLERS
 
@@ -54,7 +55,8 @@ def _config(controller: str, model: str | None, voice: Path | None, library: Pat
     return SessionConfig(controller=controller, model=model,
                          voice=str(voice) if voice is not None else None, library=library,
                          realtime=realtime, beats=beats, seed=seed,
-                         prompt_style=prompt_style)  # fmt: skip
+                         prompt_style=prompt_style, link=link[0], dds_domain=link[1],
+                         real_robot=link[2])  # fmt: skip
 
 
 # Options shared by the commands that run turns.
@@ -67,6 +69,11 @@ _LIBRARY = typer.Option(None, "--library", help="A gesture library folder (defau
 _CONTROLLER = typer.Option("policy", "--controller",
                            help="policy (the MotionTracker), baseline or pd.")  # fmt: skip
 _VIDEO = typer.Option(None, "--video", help="Also render the recording to this MP4 (with sound).")
+_ROBOT = typer.Option("sim", "--robot", help="sim (in-process MuJoCo) or dds[:INTERFACE]: a G1 "
+                      "on Unitree's DDS topics (default interface lo: `g1talk robot sim`).")
+_DOMAIN = typer.Option(None, "--domain", help="DDS domain (default: 1 on lo, 0 elsewhere).")
+_REAL_ROBOT = typer.Option(False, "--real-robot", help="Allow a non-loopback interface: drive "
+                           "a real G1 (prints the checklist first).")  # fmt: skip
 _REALTIME = typer.Option(False, "--realtime/--offline",
                          help="Play the speech and pace the sim on the wall clock "
                          "(default: offline, as fast as it can).")  # fmt: skip
@@ -177,11 +184,15 @@ def say(
     library: Path | None = _LIBRARY,
     controller: str = _CONTROLLER,
     realtime: bool = _REALTIME,
+    robot: str = _ROBOT,
+    domain: int | None = _DOMAIN,
+    real_robot: bool = _REAL_ROBOT,
 ) -> None:
     """The robot says TEXT with gestures; the whole turn goes to a recording."""
     if not text.strip():
         raise AgentCommandError("nothing to say: the text is empty")
-    config = _config(controller, None, voice, library, realtime)
+    config = _config(controller, None, voice, library, realtime,
+                     link=(robot, domain, real_robot))
 
     def body(session, printer):
         result = session.say(text, printer.callbacks)
@@ -201,12 +212,16 @@ def run(
     library: Path | None = _LIBRARY,
     controller: str = _CONTROLLER,
     realtime: bool = _REALTIME,
+    robot: str = _ROBOT,
+    domain: int | None = _DOMAIN,
+    real_robot: bool = _REAL_ROBOT,
 ) -> None:
     """Run a dialogue file (user: turns answered by the LLM, robot: turns said verbatim)."""
     from agent.app.dialogue import load_dialogue
 
     d = load_dialogue(dialogue)  # schema errors before anything loads
-    config = _config(controller, model, voice, library, realtime, prompt_style=prompt_style)
+    config = _config(controller, model, voice, library, realtime, prompt_style=prompt_style,
+                     link=(robot, domain, real_robot))
     _run_dialogue(d, out, video, config)
 
 
@@ -239,12 +254,16 @@ def demo(
     model: str | None = _MODEL,
     controller: str = _CONTROLLER,
     realtime: bool = _REALTIME,
+    robot: str = _ROBOT,
+    domain: int | None = _DOMAIN,
+    real_robot: bool = _REAL_ROBOT,
 ) -> None:
     """The bundled dialogue (scripted lines and one LLM answer) into demo.rrd."""
     from agent.app.dialogue import load_dialogue
 
     d = load_dialogue(data_file(DEMO_DIALOGUE))
-    _run_dialogue(d, out, video, _config(controller, model, None, None, realtime))
+    _run_dialogue(d, out, video, _config(controller, model, None, None, realtime,
+                                         link=(robot, domain, real_robot)))
     console.print(f"open it with `g1talk view {out}`, or `g1talk render {out} -o demo.mp4`")
 
 
@@ -258,13 +277,17 @@ def chat(
     realtime: bool = typer.Option(True, "--realtime/--offline",
                                   help="Play speech and run the sim on the wall clock "
                                   "(default), or as fast as possible."),  # fmt: skip
+    robot: str = _ROBOT,
+    domain: int | None = _DOMAIN,
+    real_robot: bool = _REAL_ROBOT,
 ) -> None:
     """Talk with the robot in the terminal: it answers, speaks and gestures (recorded)."""
     from agent.app.session import Session
 
     if record is not None:
         record = _check_out(record, "--record", ".rrd")
-    config = _config(controller, model, voice, library, realtime, prompt_style=prompt_style)
+    config = _config(controller, model, voice, library, realtime, prompt_style=prompt_style,
+                     link=(robot, domain, real_robot))
     tmp = None
     path = record
     if path is None:

@@ -136,6 +136,9 @@ def bench_tracker(
                                          help="G1 Moves directory (default: the bundled copy)."),
     plot: Path | None = typer.Option(None, "--plot", help="Also draw per-joint RMSE beside the "
                                      "paper's Table 2 and the falls per clip (PNG)."),
+    state: str = typer.Option("estimated", help="What the controllers read: 'estimated' (IMU, "
+                              "encoders and the state estimator, as on the robot) or "
+                              "'privileged' (the simulator's true base state)."),
 ) -> None:
     """Policy vs baseline on held-out clips: nominal, randomized physics, and a 40 N push.
 
@@ -150,7 +153,8 @@ def bench_tracker(
     moves = G1MovesSet.locate(g1_moves) if motions is None else None
     clips = benchmark_clips(split, random_clips, motions, moves)
     config = TrackerBenchConfig(checkpoint=checkpoint, workers=workers, seed=seed,
-                                policy_only=policy_only, all_clips=all_clips)  # fmt: skip
+                                policy_only=policy_only, all_clips=all_clips,
+                                state=state)  # fmt: skip
     with Progress(console=console) as bar:
         task = bar.add_task("clips", total=None)
         result = run_tracker_bench(clips, config, report=console.print,

@@ -49,6 +49,7 @@ class TrackerBenchConfig:
     seed: int = 0
     policy_only: bool = False  # the policy on the executable clips only
     all_clips: bool = False  # score every clip, also those the motors cannot execute
+    state: str = "estimated"  # what the controllers read: "estimated" or "privileged" (truth)
 
 
 def benchmark_clips(split: str = "held-out", random_clips: int | None = None,
@@ -95,7 +96,7 @@ def run_tracker_bench(clips: list[Clip], config: TrackerBenchConfig = TrackerBen
            f"more than the motors can give{others}")  # fmt: skip
     controllers = ("policy",) if config.policy_only else ("policy", "baseline")
     checkpoint = str(config.checkpoint) if config.checkpoint else None
-    jobs = [(i, c.motion, checkpoint, config.seed + i, controllers)
+    jobs = [(i, c.motion, checkpoint, config.seed + i, controllers, config.state)
             for i, c in enumerate(clips) if i in scored or not config.policy_only]  # fmt: skip
     if not jobs:
         raise UserError("none of the clips is within the motors' limits; --all-clips scores them")
@@ -115,6 +116,7 @@ def run_tracker_bench(clips: list[Clip], config: TrackerBenchConfig = TrackerBen
             metrics[f"all_clips_{key}"] = everything[key]
     metrics["not_executable"] = {c.name: {"torque": d.torque, "speed": d.speed}
                                  for c, d in rejected}  # fmt: skip
+    metrics["state"] = config.state
     metrics["wall_s"] = round(time.time() - t0, 1)
     rows = [_clip_row(r, names[r["index"]], r["index"] in scored) for r in results]
     return TrackerBenchResult(metrics, rows)
@@ -123,7 +125,7 @@ def run_tracker_bench(clips: list[Clip], config: TrackerBenchConfig = TrackerBen
 def _evaluate_clip(job) -> dict:
     """Run one clip under every condition of the benchmark (in a worker process)."""
     torch.set_num_threads(1)
-    i, motion, checkpoint, seed, controllers = job
+    i, motion, checkpoint, seed, controllers, state = job
     out = {}
     rng = np.random.default_rng(seed)
     rand = Randomization()
@@ -133,7 +135,7 @@ def _evaluate_clip(job) -> dict:
             kwargs = {"checkpoint": checkpoint} if ctl_name == "policy" else {}
             # The controller is built on the nominal model (its inverse dynamics keep that
             # copy); only the simulated robot's physics are randomised afterwards.
-            ctl = make_controller(ctl_name, sim, **kwargs)
+            ctl = make_controller(ctl_name, sim, state=state, **kwargs)
             push = None
             if cond == "randomized":
                 crng = np.random.default_rng(seed)

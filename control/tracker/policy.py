@@ -35,6 +35,7 @@ from torch import nn
 
 from control.baseline import BaselineController
 from control.checkpoint_io import load_tensors, save_tensors
+from control.command import MotorTargets
 from control.errors import UserError
 from control.joints import (
     ARM_JOINTS,
@@ -309,11 +310,18 @@ class TrackerController:
                  model: ActorCritic | None = None):  # fmt: skip
         self.sim = sim
         self.baseline = BaselineController(sim)
-        if model is None:
-            model, _ = load_checkpoint(checkpoint or DEFAULT_CHECKPOINT)
-        self.model = model
-        self._actor = NumpyActor(model)
-        self.alpha = model.config.alpha()
+        if model is None and checkpoint is not None and Path(checkpoint).suffix == ".onnx":
+            from control.tracker.export import OnnxActor  # the deployment artefact
+
+            self.model = None
+            self._actor = OnnxActor(checkpoint)
+            self.alpha = self._actor.config.alpha()
+        else:
+            if model is None:
+                model, _ = load_checkpoint(checkpoint or DEFAULT_CHECKPOINT)
+            self.model = model
+            self._actor = NumpyActor(model)
+            self.alpha = model.config.alpha()
         self.state = TrackerState()
         self._ref_data = None
         torch.set_num_threads(1)  # one robot: threading costs more than it saves
@@ -321,14 +329,25 @@ class TrackerController:
     def reset(self) -> None:
         self.state = TrackerState()
 
+    def observation(self, ref: ReferenceFrame) -> np.ndarray:
+        """The policy's observation (OBS_DIM,) for the current state and reference."""
+        return observe(self._inputs(ref))[0]
+
     def action(self, ref: ReferenceFrame) -> np.ndarray:
         """The policy's mean action (29,) for the current sim state and reference."""
-        return self._actor(observe(self._inputs(ref))[0])
+        return self._actor(self.observation(ref))
 
     def targets(self, ref: ReferenceFrame) -> np.ndarray:
         a = self.action(ref)
         self.state.last_action = a
         return self.baseline.targets(ref) + self.alpha * np.tanh(a)
+
+    def motor_targets(self, ref: ReferenceFrame) -> MotorTargets:
+        """The baseline's targets with the policy's residual on q*."""
+        a = self.action(ref)
+        self.state.last_action = a
+        base = self.baseline.motor_targets(ref)
+        return base.with_q(base.q + self.alpha * np.tanh(a))
 
     def _inputs(self, ref: ReferenceFrame) -> ObsInputs:
         sim = self.sim

@@ -1,0 +1,140 @@
+"""`g1talk bench dds`: the whole loop through DDS, the robot sim and the controller apart.
+
+1. `g1talk robot sim` starts as its own process on the loopback interface (its counters in a
+   stats file once a second).
+2. This process runs the bundled dialogue (agent/data/demo.yaml) in a Session whose robot is
+   the sim over DDS (control.unitree.bridge), recording each frame's reference and the joint
+   positions the robot reported.
+3. The same reference is replayed in the in-process sim with the same controller (estimated
+   state): `rmse_vs_inprocess` is the joint RMSE between the two executions.
+4. The robot sim is killed (SIGKILL) while the controller holds the robot at rest:
+   `watchdog_ms` is the time until the controller's watchdog damped (both clocks are the
+   system's monotonic clock).
+
+`state_hz` and `latency_ms_p50/_p99` (state published -> the command answering it received)
+are the robot sim's; `cmd_hz` and `crc_errors` count what each side received and rejected.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from agent.app.dialogue import load_dialogue
+from agent.app.session import Session, SessionConfig
+
+STARTUP_S = 20.0
+
+
+def _start_sim(interface: str, domain: int, stats: Path) -> subprocess.Popen:
+    cmd = [sys.executable, "-c", "from agent.cli.main import main; main()", "robot", "sim",
+           "--interface", interface, "--domain", str(domain), "--stats", str(stats)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    t0 = time.perf_counter()
+    while not stats.is_file():
+        if proc.poll() is not None:
+            raise RuntimeError(f"the robot sim exited: {proc.stderr.read().decode()[-500:]}")
+        if time.perf_counter() - t0 > STARTUP_S:
+            proc.kill()
+            raise RuntimeError("the robot sim did not start")
+        time.sleep(0.1)
+    return proc
+
+
+def _read_stats(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def _inprocess_rmse(trace: list, config: SessionConfig) -> float:
+    """Replay the DDS run's reference in the in-process sim; joint RMSE between the runs."""
+    from control.controllers import make_controller
+    from control.motion import G1Motion
+    from control.rollout import rollout
+    from control.sim import G1Sim
+
+    ref = np.stack([r for r, _ in trace])
+    dds_q = np.stack([q for _, q in trace])
+    motion = G1Motion(root_pos=ref[:, :3], root_quat=ref[:, 3:7], joint_pos=ref[:, 7:], fps=50.0)
+    sim = G1Sim()
+    result = rollout(motion, sim, make_controller(config.controller, sim), stop_on_fall=False)
+    n = min(len(result.sim_joint_pos), len(dds_q) - 1)
+    diff = result.sim_joint_pos[:n] - dds_q[1 : n + 1]  # rollout's step k is the trace's k + 1
+    return float(np.sqrt(np.mean(diff**2)))
+
+
+def _watchdog_ms(session: Session, sim: subprocess.Popen) -> float | None:
+    """Kill the robot sim with the robot at rest; ms until the controller damped it."""
+    from control.unitree.bridge import RobotFault
+
+    robot = session.sim
+    session.append_rest(2.0)
+    session.step_to(session.k + 10)  # the robot holds its rest pose, commands flowing
+    t_kill = time.monotonic_ns()
+    sim.send_signal(signal.SIGKILL)
+    sim.wait()
+    try:
+        session.step_to(session.k + 50)
+    except RobotFault:
+        pass
+    if robot.stats.damped_at_ns is None:
+        return None
+    return (robot.stats.damped_at_ns - t_kill) / 1e6
+
+
+def run_dds_bench(interface: str = "lo", domain: int = 7,
+                  report: Callable[[str], None] = print) -> dict:  # fmt: skip
+    dialogue = load_dialogue(Path(str(resources.files("agent.data").joinpath("demo.yaml"))))
+    config = SessionConfig(link=f"dds:{interface}", dds_domain=domain)
+    with tempfile.TemporaryDirectory(prefix="g1talk-bench-dds-") as tmp:
+        stats_path = Path(tmp) / "sim.json"
+        report(f"starting the robot sim on {interface} domain {domain}")
+        sim = _start_sim(interface, domain, stats_path)
+        try:
+            session = Session(config, Path(tmp) / "dds.rrd", report=report)
+            session.trace = []
+            with session:
+                session.warm(llm=True)
+                report("playing the bundled dialogue through DDS")
+                robot = session.sim
+                t0, sim0 = time.perf_counter(), _read_stats(stats_path)
+                c0, s0 = robot.stats.commands, robot.stats.states
+                session.run_dialogue(dialogue)
+                wall = time.perf_counter() - t0
+                time.sleep(1.1)  # the sim rewrites its counters once a second
+                sim_stats = _read_stats(stats_path)
+                rates = {
+                    "state_hz": (sim_stats["states"] - sim0["states"])
+                    / max(sim_stats["seconds"] - sim0["seconds"], 1e-9),
+                    "cmd_hz": (robot.stats.commands - c0) / (wall + 1.1),
+                    "controller_state_hz": (robot.stats.states - s0) / (wall + 1.1),
+                }
+                crc = sim_stats["crc_errors"] + robot.stats.crc_errors
+                faults = session.sim.fault
+                watchdog = _watchdog_ms(session, sim)
+        finally:
+            if sim.poll() is None:
+                sim.kill()
+    report("replaying the same reference in the in-process sim")
+    rmse = _inprocess_rmse(session.trace, config)
+    return {
+        **{k: round(v, 1) for k, v in rates.items()},
+        "latency_ms_p50": sim_stats["latency_ms_p50"],
+        "latency_ms_p99": sim_stats["latency_ms_p99"],
+        "crc_errors": crc,
+        "falls": sim_stats["falls"] + (1 if faults else 0),
+        "rmse_vs_inprocess": round(rmse, 5),
+        "watchdog_ms": round(watchdog, 1) if watchdog is not None else None,
+        "turns": len(session.turns),
+        "frames": len(session.trace),
+        "dialogue_wall_s": round(wall, 1),
+        "overruns": sim_stats["overruns"],
+    }
