@@ -31,6 +31,7 @@ import numpy as np
 
 from agent.app.dialogue import load_dialogue
 from agent.app.session import Session, SessionConfig
+from control.unitree.bridge import RobotFault
 
 STARTUP_S = 20.0
 
@@ -73,8 +74,6 @@ def _inprocess_rmse(trace: list, config: SessionConfig) -> float:
 
 def _watchdog_ms(session: Session, sim: subprocess.Popen) -> float | None:
     """Kill the robot sim with the robot at rest; ms until the controller damped it."""
-    from control.unitree.bridge import RobotFault
-
     robot = session.sim
     session.append_rest(2.0)
     session.step_to(session.k + 10)  # the robot holds its rest pose, commands flowing
@@ -93,7 +92,9 @@ def _watchdog_ms(session: Session, sim: subprocess.Popen) -> float | None:
 def run_dds_bench(interface: str = "lo", domain: int = 7,
                   report: Callable[[str], None] = print) -> dict:  # fmt: skip
     dialogue = load_dialogue(Path(str(resources.files("agent.data").joinpath("demo.yaml"))))
-    config = SessionConfig(link=f"dds:{interface}", dds_domain=domain)
+    # Real time, as on the robot: the robot idles at rest under the tracker while speech and
+    # motion are being made, instead of waiting for them (muted: the bench plays no audio).
+    config = SessionConfig(link=f"dds:{interface}", dds_domain=domain, realtime=True, mute=True)
     with tempfile.TemporaryDirectory(prefix="g1talk-bench-dds-") as tmp:
         stats_path = Path(tmp) / "sim.json"
         report(f"starting the robot sim on {interface} domain {domain}")
@@ -107,7 +108,10 @@ def run_dds_bench(interface: str = "lo", domain: int = 7,
                 robot = session.sim
                 t0, sim0 = time.perf_counter(), _read_stats(stats_path)
                 c0, s0 = robot.stats.commands, robot.stats.states
-                session.run_dialogue(dialogue)
+                try:
+                    session.run_dialogue(dialogue)
+                except RobotFault as exc:  # reported, not raised: the bench says what happened
+                    report(f"the dialogue ended early: {exc}")
                 wall = time.perf_counter() - t0
                 time.sleep(1.1)  # the sim rewrites its counters once a second
                 sim_stats = _read_stats(stats_path)
@@ -119,7 +123,9 @@ def run_dds_bench(interface: str = "lo", domain: int = 7,
                 }
                 crc = sim_stats["crc_errors"] + robot.stats.crc_errors
                 faults = session.sim.fault
-                watchdog = _watchdog_ms(session, sim)
+                late = sum(1 for w in robot.late_steps if w > 0.02)
+                kept = robot.kept_steps
+                watchdog = _watchdog_ms(session, sim) if faults is None else None
         finally:
             if sim.poll() is None:
                 sim.kill()
@@ -137,4 +143,8 @@ def run_dds_bench(interface: str = "lo", domain: int = 7,
         "frames": len(session.trace),
         "dialogue_wall_s": round(wall, 1),
         "overruns": sim_stats["overruns"],
+        "sim_max_gap_ms": sim_stats["max_gap_ms"],
+        "late_control_steps": late,  # 50 Hz steps that began over a period late
+        "kept_steps": kept,  # periods the keeper stood the robot (the session not stepping)
+        "fault": faults,
     }

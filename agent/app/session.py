@@ -321,7 +321,7 @@ class Session:
             return
         self._closed = True
         try:
-            if graceful and not self._stop.is_set():
+            if graceful and not self._stop.is_set() and getattr(self.sim, "fault", None) is None:
                 self.append_rest(TAIL_S + FUTURE_FRAMES / FPS)
                 self.step_to(self.reference.end - 1 - FUTURE_FRAMES)
                 self.log_event(self.time, f"session end: {len(self.turns)} turns, "
@@ -351,13 +351,15 @@ REAL_ROBOT_CHECKLIST = (
     "  3. someone holds the emergency stop; Ctrl-C damps every motor.")
 
 
-STAGE_NICENESS = 10
+STAGE_NICENESS = 19  # the speech, text and gesture stages: the leftover CPU is theirs
+MAIN_NICENESS = 5  # the main thread, and every thread it starts (model thread pools)
 
 
-def _yield_cpu() -> None:
-    """Lower this thread's scheduling priority (Linux: nice is per thread; no-op elsewhere)."""
+def _yield_cpu(niceness: int = STAGE_NICENESS) -> None:
+    """Lower this thread's scheduling priority (Linux: nice is per thread and inherited by the
+    threads it starts; a no-op elsewhere)."""
     try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), STAGE_NICENESS)
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), niceness)
     except (AttributeError, OSError):
         pass
 
@@ -379,6 +381,9 @@ def open_robot(config: SessionConfig):
         print(REAL_ROBOT_CHECKLIST, file=sys.stderr)
     robot = DdsRobot(dds, SimConfig(robot=config.robot))
     robot.connect()
+    # The command process keeps the default priority; this process and the model thread pools
+    # it starts from now on yield to it (and, on loopback, to the robot sim).
+    _yield_cpu(MAIN_NICENESS)
     return robot
 
 

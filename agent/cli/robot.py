@@ -54,7 +54,8 @@ def export_policy(
 ) -> None:
     """The MotionTracker as ONNX, checked against torch on the observations of a rollout."""
     from control.tracker.bench import benchmark_clips
-    from control.tracker.export import export_policy as export, rollout_observations
+    from control.tracker.export import export_policy as export
+    from control.tracker.export import rollout_observations
     from control.tracker.policy import DEFAULT_CHECKPOINT, load_checkpoint
 
     if out.suffix != ".onnx":

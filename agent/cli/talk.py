@@ -52,6 +52,8 @@ def _config(controller: str, model: str | None, voice: Path | None, library: Pat
         raise AgentCommandError(f"--controller {controller!r}: use one of {', '.join(CONTROLLERS)}")
     if library is not None and not Path(library).is_dir():
         raise AgentCommandError(f"--library {library}: not a folder")
+    # A robot on DDS lives on the wall clock: the session paces itself and idles at rest.
+    realtime = realtime or link[0] != "sim"
     return SessionConfig(controller=controller, model=model,
                          voice=str(voice) if voice is not None else None, library=library,
                          realtime=realtime, beats=beats, seed=seed,

@@ -3,24 +3,23 @@
 `DdsRobot` stands where control.sim.G1Sim stands in a session: the Stepper calls
 `step_motors(targets)` at 50 Hz and the controllers read it as an
 control.estimation.EstimatedRobot (measured joints and IMU, estimated base), since on the
-robot nothing else exists. Underneath, a command thread answers every LowState (500 Hz on the
-robot) with a LowCmd_ at once: the latest 50 Hz targets held, q* dq* tau_ff with the gain
-set's kp kd, `mode_machine` copied from the state, the state's tick in reserve[0], the SDK's
-CRC. No command is sent before `reset` (the start ramp), so the robot's own controller keeps
-it standing until then.
+robot nothing else exists. Underneath, a command process (control.unitree.link) answers every
+LowState (500 Hz on the robot) with a LowCmd_ at once: the latest 50 Hz targets held, q* dq*
+tau_ff with the gain set's kp kd, `mode_machine` copied from the state, the state's tick in
+reserve[0], the SDK's CRC. No command is sent before the first step (the start ramp), so the
+robot's own controller keeps it standing while the models load.
 
 Safety (control.safety): `reset(pose)` ramps from the measured pose to `pose` over `ramp_s`
 under the baseline controller; the watchdog damps every motor (kp 0, kd `damping_kd`) and
-fails the next step with `RobotFault` when the state is older than `state_timeout_s`, after
-`crc_storm` bad states in a row, on a non-finite value or a fall (torso tilt from the IMU >
-45 deg); `close()` damps before it returns, on every exit. Between the session's steps (a
+fails the next step with `RobotFault` (control.unitree.link lists when); `close()` damps
+before it returns, on every exit. Between the session's steps (a
 reply being written, a user typing) a keeper thread stands the robot at its last targets under
 the baseline controller, so a stalled pipeline never leaves it on bare PD.
 """
 
 from __future__ import annotations
 
-import sys
+import subprocess
 import threading
 import time
 from dataclasses import dataclass, field
@@ -35,10 +34,9 @@ from control.joints import NUM_JOINTS, gains, home_pose
 from control.reference import ReferenceFrame
 from control.robot import CONTROL_DT, load_model
 from control.safety import SafetyConfig, TargetFilter, ramp_targets
-from control.sim import FALL_TILT_DEG, SimConfig, StepResult
-from control.unitree.channel import Channel, DdsConfig
-from control.unitree.codec import decode_lowstate, encode, new_lowcmd
-from control.unitree.messages import LOWCMD_TOPIC, LOWSTATE_TOPIC, MODE_PR, MOTOR_ENABLE
+from control.sim import SimConfig, StepResult
+from control.unitree.channel import DdsConfig
+from control.unitree.link import Link, start_command_loop
 
 
 class RobotConnectionError(UserError):
@@ -53,11 +51,26 @@ class RobotFault(UserError):
 
 @dataclass
 class BridgeStats:
-    states: int = 0
-    commands: int = 0
-    crc_errors: int = 0
+    """The command process's counters, read from the shared block."""
+
+    link: Link
     started: float = field(default_factory=time.perf_counter)
-    damped_at_ns: int | None = None  # time.monotonic_ns() when the watchdog damped
+
+    @property
+    def states(self) -> int:
+        return int(self.link.block["states"])
+
+    @property
+    def commands(self) -> int:
+        return int(self.link.block["commands"])
+
+    @property
+    def crc_errors(self) -> int:
+        return int(self.link.block["crc_errors"])
+
+    @property
+    def damped_at_ns(self) -> int | None:
+        return int(self.link.block["damped_at_ns"]) if self.link.fault else None
 
     def rates(self) -> dict:
         dt = max(time.perf_counter() - self.started, 1e-9)
@@ -75,20 +88,11 @@ class DdsRobot(EstimatedRobot):
         g = gains(config.robot.gain_set)
         self.kp, self.kd = g.kp.astype(np.float32), g.kd.astype(np.float32)
         self.decimation = 1
-        self._channel = Channel(dds)
-        self._reader = self._channel.reader(LOWSTATE_TOPIC)
-        self._writer = self._channel.writer(LOWCMD_TOPIC)
-        self._lock = threading.Lock()
-        self._state: np.ndarray | None = None
-        self._state_t = 0.0
-        self._bad_run = 0
+        self.link = Link.create()
+        self._process = None
         self._targets: MotorTargets | None = None
-        self._cmd = new_lowcmd()
-        self._cmd["mode_pr"] = MODE_PR
-        self.fault: str | None = None
-        self.stats = BridgeStats()
+        self.stats = BridgeStats(self.link)
         self._running = True
-        self._thread = threading.Thread(target=self._loop, name="g1talk-lowcmd", daemon=True)
         self._filter = TargetFilter(safety, dt=CONTROL_DT)
         self._tick_due: float | None = None
         self.time_s = 0.0
@@ -97,30 +101,38 @@ class DdsRobot(EstimatedRobot):
         self._last_step = 0.0
         self._keeper = threading.Thread(target=self._keep, name="g1talk-keeper", daemon=True)
         self._pending: np.ndarray | None = None  # the pose the first step ramps to
+        self.late_steps: list[float] = []  # s each late control step started after its time
+        self.kept_steps = 0  # control periods the keeper filled
 
     @property
     def control_dt(self) -> float:
         return CONTROL_DT
 
     # ------------------------------------------------------------------ connection
-    def connect(self, timeout_s: float = 3.0) -> None:
-        """Start the command thread and wait for the first LowState."""
-        # The command thread must get the GIL within a fraction of its 2 ms period while the
-        # main thread computes: Python's default switch interval is 5 ms.
-        sys.setswitchinterval(0.0005)
-        self._thread.start()
+    @property
+    def fault(self) -> str | None:
+        return self.link.fault
+
+    def connect(self, timeout_s: float = 5.0) -> None:
+        """Start the command process and wait for the first LowState."""
+        self._process = start_command_loop(self.link, self.dds.interface, self.dds.domain,
+                                           self.safety)  # fmt: skip
         t0 = time.perf_counter()
-        while self._state is None:
+        while self.link.state() is None:
+            if self.link.fault is not None or self._process.poll() is not None:
+                why = self.link.fault or f"the command process exited ({self._process.returncode})"
+                self.close()
+                raise RobotConnectionError(f"DDS on {self.dds.interface}: {why}")
             if time.perf_counter() - t0 > timeout_s:
                 self.close()
                 raise RobotConnectionError(
                     f"no LowState on {self.dds.interface} domain {self.dds.domain} within "
                     f"{timeout_s:.0f} s: is the robot (or `g1talk robot sim`) running there?")
             time.sleep(0.01)
+        self.restart()
 
     def measurement(self) -> RobotMeasurement:
-        with self._lock:
-            s = self._state
+        s = self.link.state()
         imu, ms = s["imu_state"], s["motor_state"][:NUM_JOINTS]
         return RobotMeasurement(
             imu["quaternion"].astype(np.float64), imu["gyroscope"].astype(np.float64),
@@ -128,82 +140,9 @@ class DdsRobot(EstimatedRobot):
             ms["dq"].astype(np.float64),
         )  # fmt: skip
 
-    # ------------------------------------------------------------------ command thread
-    def _loop(self) -> None:
-        while self._running:
-            self._reader.wait(0.005)
-            # Take even after a timeout: the wait may have returned late, waiting for the GIL.
-            fresh = self._take_state()
-            now = time.perf_counter()
-            if fresh is not None:
-                with self._lock:
-                    self._state, self._state_t = fresh, now
-                self.stats.states += 1
-            self._watch(now)
-            if fresh is not None or self.fault is not None:
-                self._send(fresh)
-
-    def _take_state(self) -> np.ndarray | None:
-        """The newest waiting LowState whose CRC holds; bad ones are counted."""
-        fresh = None
-        for data in self._reader.take():
-            try:
-                rec, ok = decode_lowstate(data)
-            except ValueError:
-                ok = False
-            if not ok:
-                self.stats.crc_errors += 1
-                self._bad_run += 1
-                continue
-            self._bad_run = 0
-            fresh = rec
-        return fresh
-
-    def _watch(self, now: float) -> None:
-        if self.fault is not None or self._state is None:
-            return
-        if now - self._state_t > self.safety.state_timeout_s:
-            self._trip(f"no LowState for {1e3 * (now - self._state_t):.0f} ms")
-        elif self._bad_run >= self.safety.crc_storm:
-            self._trip(f"{self._bad_run} LowStates in a row failed their CRC")
-        elif not np.all(np.isfinite(self._state["motor_state"]["q"][:NUM_JOINTS])):
-            self._trip("the robot reported a non-finite joint position")
-        elif self._targets is not None:
-            q = self._state["imu_state"]["quaternion"].astype(np.float64)
-            up = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]) / max(float(q @ q), 1e-12)  # R[2, 2]
-            tilt = np.degrees(np.arccos(np.clip(up, -1.0, 1.0)))
-            if tilt > FALL_TILT_DEG:
-                self._trip(f"the robot fell (pelvis tilted {tilt:.0f} deg)")
-
-    def _trip(self, why: str) -> None:
-        if self.fault is None:
-            self.fault = why
-            self.stats.damped_at_ns = time.monotonic_ns()
-
-    def _send(self, state: np.ndarray | None) -> None:
-        mc = self._cmd["motor_cmd"]
-        if self.fault is not None:
-            mc["mode"][:NUM_JOINTS] = MOTOR_ENABLE
-            mc["q"][:NUM_JOINTS] = 0.0
-            mc["dq"][:NUM_JOINTS] = 0.0
-            mc["tau"][:NUM_JOINTS] = 0.0
-            mc["kp"][:NUM_JOINTS] = 0.0
-            mc["kd"][:NUM_JOINTS] = self.safety.damping_kd
-        else:
-            t = self._targets
-            if t is None:
-                return  # not started: the robot's own controller still holds it
-            mc["mode"][:NUM_JOINTS] = MOTOR_ENABLE
-            mc["q"][:NUM_JOINTS] = t.q
-            mc["dq"][:NUM_JOINTS] = t.dq
-            mc["tau"][:NUM_JOINTS] = t.tau
-            mc["kp"][:NUM_JOINTS] = self.kp
-            mc["kd"][:NUM_JOINTS] = self.kd
-        if state is not None:
-            self._cmd["mode_machine"] = state["mode_machine"]
-            self._cmd["reserve"][0] = state["tick"]
-        self._writer.write(encode(self._cmd))
-        self.stats.commands += 1
+    def _set_targets(self, t: MotorTargets) -> None:
+        self._targets = t
+        self.link.put_targets(t.q, t.dq, t.tau, self.kp, self.kd)
 
     # ------------------------------------------------------------------ the Stepper's side
     def reset(self, joint_pos: np.ndarray | None = None, root_xy=(0.0, 0.0), root_quat=None) -> None:
@@ -240,8 +179,8 @@ class DdsRobot(EstimatedRobot):
                     self.update(meas, CONTROL_DT)
                 frame = ReferenceFrame(q, z, z, self.root_pos, np.array([1.0, 0.0, 0.0, 0.0]))
                 t = self._stand.motor_targets(frame)
-                self._targets = MotorTargets(q.astype(np.float32), z.astype(np.float32),
-                                             t.tau.astype(np.float32))  # fmt: skip
+                self._set_targets(MotorTargets(q, z, t.tau))
+                self.kept_steps += 1
 
     def step(self, ctrl: np.ndarray) -> StepResult:
         """Folded servo targets (control.command): sent as q* with no feed-forward."""
@@ -258,19 +197,19 @@ class DdsRobot(EstimatedRobot):
         if not filtered:  # the Stepper filters its controllers; the ramp filters here
             targets = self._filter(targets)
         with self._step_lock:
-            self._targets = MotorTargets(targets.q.astype(np.float32),
-                                         targets.dq.astype(np.float32),
-                                         targets.tau.astype(np.float32))  # fmt: skip
+            self._set_targets(targets)
         now = time.perf_counter()
         self._tick_due = (now if self._tick_due is None or now - self._tick_due > 0.1
                           else self._tick_due) + CONTROL_DT  # fmt: skip
         wait = self._tick_due - time.perf_counter()
         if wait > 0:
             time.sleep(wait)
+        else:
+            self.late_steps.append(-wait)
         with self._step_lock:
             meas = self.measurement()
             if not check_measurement(meas):
-                self._trip("the robot reported a non-finite value")
+                self.link.trip("the robot reported a non-finite value")
             else:
                 self.update(meas, CONTROL_DT)
             self._last_step = time.perf_counter()
@@ -294,16 +233,16 @@ class DdsRobot(EstimatedRobot):
         return self.fault is not None
 
     def close(self) -> None:
-        """Damp every motor, then stop the command thread (safe to call twice)."""
+        """Damp every motor, then stop the command process (safe to call twice)."""
         if not self._running:
             return
-        if self._state is not None:
-            if self.fault is None:
-                self._trip("closed")
-            t0 = time.perf_counter()
-            while time.perf_counter() - t0 < 0.1 and self._thread.is_alive():
-                time.sleep(0.01)  # the thread sends damping on every state meanwhile
         self._running = False
-        for thread in (self._thread, self._keeper):
-            if thread.is_alive():
-                thread.join(timeout=1.0)
+        if self._keeper.is_alive():
+            self._keeper.join(timeout=1.0)
+        if self._process is not None and self._process.poll() is None:
+            self.link.block["stop"] = 1  # the loop damps for 0.1 s, then ends
+            try:
+                self._process.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                self._process.kill()
+        self.link.close()

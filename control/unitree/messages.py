@@ -14,9 +14,8 @@ the right type, and serve the tests that check the codec against cyclonedds' own
 
 from dataclasses import dataclass, field
 
-from cyclonedds.idl import IdlStruct
+from cyclonedds.idl import IdlStruct, types
 from cyclonedds.idl import annotations as annotate
-from cyclonedds.idl import types
 
 NUM_MOTORS = 35  # motor slots in LowCmd_ / LowState_
 LOWCMD_TOPIC = "rt/lowcmd"
@@ -28,7 +27,7 @@ MODE_PR = 0  # LowCmd_.mode_pr: ankles in pitch/roll (the joints G1_JOINTS names
 @dataclass
 @annotate.final
 @annotate.autoid("sequential")
-class MotorCmd_(IdlStruct, typename="unitree_hg.msg.dds_.MotorCmd_"):  # noqa: N801
+class MotorCmd_(IdlStruct, typename="unitree_hg.msg.dds_.MotorCmd_"):
     mode: types.byte = 0
     q: types.float32 = 0.0
     dq: types.float32 = 0.0
@@ -41,7 +40,7 @@ class MotorCmd_(IdlStruct, typename="unitree_hg.msg.dds_.MotorCmd_"):  # noqa: N
 @dataclass
 @annotate.final
 @annotate.autoid("sequential")
-class MotorState_(IdlStruct, typename="unitree_hg.msg.dds_.MotorState_"):  # noqa: N801
+class MotorState_(IdlStruct, typename="unitree_hg.msg.dds_.MotorState_"):
     mode: types.byte = 0
     q: types.float32 = 0.0
     dq: types.float32 = 0.0
@@ -57,7 +56,7 @@ class MotorState_(IdlStruct, typename="unitree_hg.msg.dds_.MotorState_"):  # noq
 @dataclass
 @annotate.final
 @annotate.autoid("sequential")
-class IMUState_(IdlStruct, typename="unitree_hg.msg.dds_.IMUState_"):  # noqa: N801
+class IMUState_(IdlStruct, typename="unitree_hg.msg.dds_.IMUState_"):
     quaternion: types.array[types.float32, 4] = field(default_factory=lambda: [1.0, 0.0, 0.0, 0.0])
     gyroscope: types.array[types.float32, 3] = field(default_factory=lambda: [0.0] * 3)
     accelerometer: types.array[types.float32, 3] = field(default_factory=lambda: [0.0] * 3)
@@ -68,7 +67,7 @@ class IMUState_(IdlStruct, typename="unitree_hg.msg.dds_.IMUState_"):  # noqa: N
 @dataclass
 @annotate.final
 @annotate.autoid("sequential")
-class LowCmd_(IdlStruct, typename="unitree_hg.msg.dds_.LowCmd_"):  # noqa: N801
+class LowCmd_(IdlStruct, typename="unitree_hg.msg.dds_.LowCmd_"):
     mode_pr: types.byte = 0
     mode_machine: types.byte = 0
     motor_cmd: types.array[MotorCmd_, NUM_MOTORS] = field(
@@ -80,7 +79,7 @@ class LowCmd_(IdlStruct, typename="unitree_hg.msg.dds_.LowCmd_"):  # noqa: N801
 @dataclass
 @annotate.final
 @annotate.autoid("sequential")
-class LowState_(IdlStruct, typename="unitree_hg.msg.dds_.LowState_"):  # noqa: N801
+class LowState_(IdlStruct, typename="unitree_hg.msg.dds_.LowState_"):
     version: types.array[types.uint32, 2] = field(default_factory=lambda: [0, 0])
     mode_pr: types.byte = 0
     mode_machine: types.byte = 0

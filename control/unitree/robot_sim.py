@@ -30,7 +30,6 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
 from control.baseline import BaselineController
@@ -76,6 +75,7 @@ class RobotSimStats:
     overruns: int = 0  # steps that started more than one period late
     falls: int = 0
     seconds: float = 0.0
+    max_gap_ms: float = 0.0  # the longest time between two published states
     latency_ms: list = field(default_factory=list)
 
     @property
@@ -87,7 +87,7 @@ class RobotSimStats:
         return {
             "seconds": round(self.seconds, 2), "states": self.states, "state_hz": round(self.state_hz, 1),
             "commands": self.commands, "crc_errors": self.crc_errors, "timeouts": self.timeouts,
-            "overruns": self.overruns, "falls": self.falls,
+            "overruns": self.overruns, "falls": self.falls, "max_gap_ms": round(self.max_gap_ms, 1),
             "latency_ms_p50": round(float(np.percentile(lat, 50)), 3) if len(lat) else None,
             "latency_ms_p99": round(float(np.percentile(lat, 99)), 3) if len(lat) else None,
         }  # fmt: skip
@@ -200,10 +200,13 @@ class RobotSim:
         ms["q"][:NUM_JOINTS] = d.qpos[idx.qpos_adr]
         ms["dq"][:NUM_JOINTS] = d.qvel[idx.dof_adr]
         ms["tau_est"][:NUM_JOINTS] = d.actuator_force[idx.actuator_ids]
-        tick = int(round(d.time * 1000.0)) & 0xFFFFFFFF
+        tick = round(d.time * 1000.0) & 0xFFFFFFFF
         s["tick"] = tick
         data = encode(s)
-        self._published.append((tick, time.monotonic_ns()))
+        now_ns = time.monotonic_ns()
+        if self._published:
+            self.stats.max_gap_ms = max(self.stats.max_gap_ms, (now_ns - self._published[-1][1]) / 1e6)
+        self._published.append((tick, now_ns))
         writer.write(data)
         self.stats.states += 1
 
