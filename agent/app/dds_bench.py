@@ -125,6 +125,7 @@ def run_dds_bench(interface: str = "lo", domain: int = 7,
                 faults = session.sim.fault
                 late = sum(1 for w in robot.late_steps if w > 0.02)
                 kept = robot.kept_steps
+                realtime = int(robot.link.block["realtime"])
                 watchdog = _watchdog_ms(session, sim) if faults is None else None
         finally:
             if sim.poll() is None:
@@ -144,6 +145,7 @@ def run_dds_bench(interface: str = "lo", domain: int = 7,
         "dialogue_wall_s": round(wall, 1),
         "overruns": sim_stats["overruns"],
         "sim_max_gap_ms": sim_stats["max_gap_ms"],
+        "command_loop_realtime": bool(realtime),
         "late_control_steps": late,  # 50 Hz steps that began over a period late
         "kept_steps": kept,  # periods the keeper stood the robot (the session not stepping)
         "fault": faults,

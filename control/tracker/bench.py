@@ -205,7 +205,7 @@ class _Pooled:
 def _pool(results: list[dict], key: str) -> _Pooled:
     conds = [r["conditions"][key] for r in results]
     frames = max(1, sum(c["frames"] for c in conds))
-    total = lambda field: np.sum([c[field] for c in conds], axis=0)  # noqa: E731
+    total = lambda field: np.sum([c[field] for c in conds], axis=0)
     return _Pooled(rmse=np.sqrt(total("sq") / frames), offset=total("err") / frames,
                    root_rmse=np.sqrt(total("root_sq") / frames),
                    fall_rate=sum(c["fell"] for c in conds) / max(1, len(conds)))  # fmt: skip

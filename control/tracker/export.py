@@ -4,7 +4,7 @@
 of a symmetric policy) as one ONNX graph `obs (1, OBS_DIM) float32 -> action (1, 29)`, with the
 checkpoint's policy config in the model's metadata, and checks it: onnxruntime against torch
 on the observations of a rollout (`max_abs_diff`, below 1e-5 or the export fails).
-`OnnxActor` runs such a file for TrackerController (`--checkpoint tracker.onnx`).
+control.tracker.policy's `OnnxActor` runs such a file (`--checkpoint tracker.onnx`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from control.tracker.policy import (
     OBS_MIRROR_INDEX,
     OBS_MIRROR_SIGN,
     ActorCritic,
-    PolicyConfig,
+    TrackerController,
     TrackerError,
     mirror_action,
 )
@@ -75,12 +75,11 @@ def export_policy(model: ActorCritic, path: str | Path, observations: np.ndarray
 
 def rollout_observations(model: ActorCritic, motion) -> np.ndarray:
     """The observations (N, OBS_DIM) the policy sees tracking `motion` in the sim."""
-    from control.controllers import make_controller
     from control.rollout import rollout
     from control.sim import G1Sim
 
     sim = G1Sim()
-    controller = make_controller("policy", sim, model=model)
+    controller = TrackerController(sim, model=model)
     seen: list[np.ndarray] = []
     act = controller.action
 
@@ -91,28 +90,3 @@ def rollout_observations(model: ActorCritic, motion) -> np.ndarray:
     controller.action = recording
     rollout(motion, sim, controller)
     return np.stack(seen)
-
-
-class OnnxActor:
-    """The actor's mean from an exported file, one observation at a time."""
-
-    def __init__(self, path: str | Path):
-        import onnx
-        import onnxruntime
-
-        path = Path(path)
-        if not path.is_file():
-            raise TrackerError(f"ONNX policy not found: {path}")
-        meta = {p.key: p.value for p in onnx.load(str(path), load_external_data=False).metadata_props}
-        if "g1talk_policy_config" not in meta:
-            raise TrackerError(f"{path} is not a g1talk policy export (`g1talk export policy`)")
-        cfg = json.loads(meta["g1talk_policy_config"])
-        self.config = PolicyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()})
-        options = onnxruntime.SessionOptions()
-        options.intra_op_num_threads = 1
-        self._session = onnxruntime.InferenceSession(str(path), sess_options=options,
-                                                     providers=["CPUExecutionProvider"])  # fmt: skip
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = np.asarray(obs, np.float32)[None]
-        return self._session.run(None, {"obs": x})[0][0].astype(np.float64)

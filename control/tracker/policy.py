@@ -296,6 +296,33 @@ class NumpyActor:
         return x
 
 
+class OnnxActor:
+    """The actor's mean from an exported file, one observation at a time."""
+
+    def __init__(self, path: str | Path):
+        import json
+
+        import onnx
+        import onnxruntime
+
+        path = Path(path)
+        if not path.is_file():
+            raise TrackerError(f"ONNX policy not found: {path}")
+        meta = {p.key: p.value for p in onnx.load(str(path), load_external_data=False).metadata_props}
+        if "g1talk_policy_config" not in meta:
+            raise TrackerError(f"{path} is not a g1talk policy export (`g1talk export policy`)")
+        cfg = json.loads(meta["g1talk_policy_config"])
+        self.config = PolicyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()})
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = 1
+        self._session = onnxruntime.InferenceSession(str(path), sess_options=options,
+                                                     providers=["CPUExecutionProvider"])  # fmt: skip
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, np.float32)[None]
+        return self._session.run(None, {"obs": x})[0][0].astype(np.float64)
+
+
 @dataclass
 class TrackerState:
     last_action: np.ndarray = field(default_factory=lambda: np.zeros(NUM_JOINTS))
@@ -311,9 +338,7 @@ class TrackerController:
         self.sim = sim
         self.baseline = BaselineController(sim)
         if model is None and checkpoint is not None and Path(checkpoint).suffix == ".onnx":
-            from control.tracker.export import OnnxActor  # the deployment artefact
-
-            self.model = None
+            self.model = None  # the deployment artefact (control.tracker.export)
             self._actor = OnnxActor(checkpoint)
             self.alpha = self._actor.config.alpha()
         else:

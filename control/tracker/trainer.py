@@ -245,7 +245,7 @@ class Trainer:
             last = delta + cfg.gamma * cfg.lam * nonterminal * last
             adv[t] = last
         ret = adv + vals[:T]
-        flat = lambda x: torch.from_numpy(x.reshape(T * B, *x.shape[2:]))  # noqa: E731
+        flat = lambda x: torch.from_numpy(x.reshape(T * B, *x.shape[2:]))
         batch = {"obs_a": flat(obs_a), "obs_c": flat(obs_c), "acts": flat(acts),
                  "logp": flat(logp), "adv": flat(adv), "ret": flat(ret)}  # fmt: skip
         stats["reward_mean"] = float(rews.mean())

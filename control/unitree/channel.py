@@ -14,6 +14,7 @@ raw samples. Both sit on cyclonedds' own C-layer calls, so no IdlStruct is built
 from __future__ import annotations
 
 import os
+import threading
 from dataclasses import dataclass
 
 from control.errors import UserError
@@ -114,6 +115,30 @@ class RawReader:
         return samples[-1] if samples else None
 
 
+_DOMAINS: dict[int, tuple[str, object]] = {}  # Cyclone configures a domain once per process
+
+
+_DOMAINS_LOCK = threading.Lock()
+
+
+def _domain(domain_type, config: DdsConfig):
+    with _DOMAINS_LOCK:
+        return _open_domain(domain_type, config)
+
+
+def _open_domain(domain_type, config: DdsConfig):
+    xml = config.xml()
+    if config.domain in _DOMAINS:
+        known, domain = _DOMAINS[config.domain]
+        if known != xml:
+            raise DdsError(f"DDS domain {config.domain} is already open on another interface "
+                           "in this process")  # fmt: skip
+        return domain
+    domain = domain_type(config.domain, xml)
+    _DOMAINS[config.domain] = (xml, domain)
+    return domain
+
+
 class Channel:
     """One participant with the G1's `rt/lowstate` and `rt/lowcmd` topics."""
 
@@ -131,7 +156,7 @@ class Channel:
 
         self.config = config
         try:
-            self._domain = Domain(config.domain, config.xml())
+            self._domain = _domain(Domain, config)
             self.participant = DomainParticipant(config.domain)
         except Exception as exc:  # cyclonedds raises DDSException with the C error
             raise DdsError(f"cannot start DDS on {config.interface} domain {config.domain}: {exc}") from None

@@ -17,7 +17,8 @@ until it sees the same even number before and after: no lock, no torn reads.
 The loop's watchdog damps every motor (kp 0, kd `damping_kd`) for good when the state is older
 than `state_timeout_s`, after `crc_storm` bad states in a row, on a non-finite joint, on a fall
 (pelvis tilt > 45 deg), when the controller stops renewing its targets for `controller_timeout_s`
-or when the controller process is gone; and on `stop`.
+or when the controller process is gone; and on `stop`. The loop asks for real-time scheduling
+(SCHED_FIFO) and runs at normal priority where that is not allowed (`realtime` says which).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ LINK_DTYPE = np.dtype([
     ("tau", "<f4", NUM_JOINTS), ("kp", "<f4", NUM_JOINTS), ("kd", "<f4", NUM_JOINTS),
     ("active", "u1"), ("stop", "u1"), ("fault", "u1"), ("reason", "S160"),
     ("damped_at_ns", "<i8"), ("states", "<u8"), ("commands", "<u8"), ("crc_errors", "<u8"),
+    ("realtime", "u1"),
 ])  # fmt: skip
 
 
@@ -235,6 +237,7 @@ def run_command_loop(link_name: str, interface: str, domain: int, safety: dict,
     from control.unitree.channel import Channel, DdsConfig
 
     link = Link.attach(link_name)
+    link.block["realtime"] = realtime_priority()
     try:
         channel = Channel(DdsConfig(interface, domain))
         CommandLoop(link, channel, SafetyConfig(**safety), parent_pid).run()
@@ -243,6 +246,19 @@ def run_command_loop(link_name: str, interface: str, domain: int, safety: dict,
         raise
     finally:
         link.close()
+
+
+REALTIME_PRIORITY = 10  # SCHED_FIFO: above every normal thread, below the kernel's own
+
+
+def realtime_priority() -> int:
+    """Ask for real-time scheduling, as robot control loops do; 1 when granted (root, or
+    CAP_SYS_NICE / an rtprio limit), 0 when not (the loop then runs at normal priority)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+        return 1
+    except (AttributeError, OSError):
+        return 0
 
 
 def start_command_loop(link: Link, interface: str, domain: int, safety: SafetyConfig):

@@ -234,7 +234,8 @@ class RobotSim:
         return self.stats
 
     def run(self) -> RobotSimStats:
-        """Step in real time until `seconds` pass or `stop_event` is set."""
+        """Step in real time until `seconds` pass or `stop_event` is set. (At normal priority:
+        given real-time scheduling too, on two cores it starved the controller's 50 Hz step.)"""
         channel = Channel(self.config.dds)
         writer, reader = channel.writer(LOWSTATE_TOPIC), channel.reader(LOWCMD_TOPIC)
         if self.config.record is not None:

@@ -443,7 +443,7 @@ def test_validation_clips_are_new_cuts_and_new_seeds_never_the_held_out_ones(tmp
     training = g1_moves_clips(tmp_path, held_out=False)
     validation = validation_clips(n_random=2, g1_moves=tmp_path)
     held_out = held_out_clips(n_random=2, g1_moves=tmp_path)
-    names = lambda cs: {c.name for c in cs}  # noqa: E731
+    names = lambda cs: {c.name for c in cs}
     assert not names(validation) & names(held_out) and not names(validation) & names(training)
     assert [c.name for c in validation[:2]] == [f"random/{VALIDATION_SEED0}",
                                                 f"random/{VALIDATION_SEED0 + 1}"]  # fmt: skip

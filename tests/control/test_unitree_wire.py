@@ -108,3 +108,22 @@ def test_foreign_bytes_are_refused():
         decode_lowstate(b"\x00\x00\x00\x00" + bytes(2088))  # big-endian header
     with pytest.raises(CodecError):
         decode_lowcmd(b"\x00\x01\x00\x00" + bytes(20))
+
+
+@pytest.mark.slow
+def test_unitree_sdk_peer_interoperates_both_ways():
+    """scripts/dds_peer_check.py against Unitree's C++ SDK2 on Cyclone 0.10.2, in its own
+    process: a type mismatch would crash the 0.10.2 peer, not this test run."""
+    import json
+    import subprocess
+    import sys
+
+    pytest.importorskip("unitree_interface")
+    script = Path(__file__).parents[2] / "scripts" / "dds_peer_check.py"
+    out = subprocess.run([sys.executable, str(script)], capture_output=True,
+                         text=True, timeout=120, check=True)  # fmt: skip
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    assert r["peer_read_state_q0"] == pytest.approx(-0.5) and r["peer_read_mode_machine"] == 5
+    assert r["lowcmd_received"] > 50 and r["lowcmd_crc_ok"] == r["lowcmd_received"]
+    assert r["lowstate_received"] > 50 and r["lowstate_crc_ok"] == r["lowstate_received"]
+    assert r["peer_accepted_q"] == pytest.approx(0.1) and r["bad_crc_refused"]
