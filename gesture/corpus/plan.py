@@ -6,6 +6,11 @@ config and a sentence list give. Contract: the plan is a pure function of the se
 length range and the sentences - each take's split (80/10/10 in every block of ten, the first
 block starting train, validation, test), sentences (drawn from the split's pool, so no sentence
 is spoken in two splits), speaking rates, pauses, expressiveness and its own seed.
+
+Expressiveness is in the voice too, as it is in people who gesture more: a take's
+expressiveness e sets its loudness (`gain_db`, from -8 dB at e = 0.35 to +2 dB at e = 1) and
+its speaking rate (length scale from about 1.08 down to 0.94: livelier speakers speak faster),
+each with a little noise of its own. So an audio-only generator can hear how much to move.
 """
 
 from __future__ import annotations
@@ -59,6 +64,7 @@ class TakePlan:
     tail: float  # s of silence after the last one
     expressiveness: float  # 0..1: how often and how big this speaker gestures
     estimate_s: float
+    gain_db: float = 0.0  # the voice's loudness, from the expressiveness
 
 
 def plan_takes(config: BootstrapConfig, sentences: Sequence[str]) -> Iterator[TakePlan]:
@@ -80,7 +86,10 @@ def plan_takes(config: BootstrapConfig, sentences: Sequence[str]) -> Iterator[Ta
         for split in order:
             rng = np.random.default_rng([config.seed, 2, index])
             target = rng.uniform(*config.take_seconds)
-            base_rate = rng.uniform(0.95, 1.08)
+            expressiveness = float(rng.uniform(0.35, 1.0))
+            lively = (expressiveness - 0.35) / 0.65
+            base_rate = 1.08 - 0.14 * lively + rng.normal(0.0, 0.015)
+            gain_db = -8.0 + 10.0 * lively + rng.normal(0.0, 1.0)
             lead, tail = rng.uniform(0.3, 0.7), rng.uniform(0.5, 1.0)
             chosen: list[str] = []
             scales: list[float] = []
@@ -105,8 +114,9 @@ def plan_takes(config: BootstrapConfig, sentences: Sequence[str]) -> Iterator[Ta
                 lead=float(lead),
                 gaps=tuple(gaps),
                 tail=float(tail),
-                expressiveness=float(rng.uniform(0.35, 1.0)),
+                expressiveness=expressiveness,
                 estimate_s=float(estimate),
+                gain_db=float(gain_db),
             )
             index += 1
 

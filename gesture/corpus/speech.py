@@ -12,7 +12,8 @@ CLI passes one built on agent.speech.tts's piper voice). Its contract:
 
 `SpeakerFactory` builds a speaker from a voice file (None: its default voice) in each worker
 process, so it must be picklable (a module-level class or function). `speak_take` strings a
-plan's sentences together with its pauses, counting time in samples so times are exact.
+plan's sentences together with its pauses, counting time in samples so times are exact, at
+the plan's loudness (`gain_db`).
 """
 
 from __future__ import annotations
@@ -117,4 +118,5 @@ def speak_take(plan: TakePlan, speaker: TakeSpeaker) -> SpokenTake:
         pause = plan.gaps[k] if k < len(plan.gaps) else plan.tail
         pieces.append(np.zeros(int(round(pause * rate)), np.float32))
         samples += len(pieces[-1])
-    return SpokenTake(np.concatenate(pieces), rate, words, spans)
+    audio = np.concatenate(pieces) * np.float32(10.0 ** (plan.gain_db / 20.0))
+    return SpokenTake(np.clip(audio, -1.0, 1.0), rate, words, spans)

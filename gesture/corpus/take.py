@@ -55,6 +55,7 @@ def generate_take(plan: TakePlan, resources: Resources) -> TakeRecord:
             "kind": "bootstrap", "plan_index": plan.index, "seed": plan.seed,
             "sentences": spoken.sentences, "length_scales": list(plan.length_scales),
             "expressiveness": round(plan.expressiveness, 3), "voice": resources.speaker.name,
+            "gain_db": round(plan.gain_db, 2),
             "gestures_dropped": composed.dropped, "gestures_shrunk": composed.shrunk,
         },
     )
