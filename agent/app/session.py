@@ -346,7 +346,7 @@ class Session:
 REAL_ROBOT_CHECKLIST = (
     "Before g1talk drives a real G1:\n"
     "  1. the robot hangs in its gantry, feet just touching the floor, space around it clear;\n"
-    "  2. its own controller is released: debug mode on the remote (L2+R2, then L2+A), or the\n"
+    "  2. its own controller is released: debug mode from the remote (Unitree's manual), or the\n"
     "     SDK's motion-switcher service;\n"
     "  3. someone holds the emergency stop; Ctrl-C damps every motor.")
 
