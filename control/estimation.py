@@ -9,9 +9,9 @@ never its base position or linear velocity. `BaseEstimator` gives those from wha
   the leg kinematics of the stance feet: a foot in stance stays where it touched down, so
   p = f - R r(q) and v = -(J(q) dq + w x R r) for that foot's latched world point f and its
   position r relative to the pelvis (MuJoCo's forward kinematics on the measured joints).
-- A foot is in stance while its estimated sole is within `STANCE_HEIGHT` of the floor and its
-  kinematics agree with the filter (the innovation passes a chi-square gate); a foot that
-  slips or lifts is let go and latched again where it next rests.
+- A foot is in stance while its estimated sole is within `STANCE_HEIGHT` of the floor; a foot
+  that lands is latched where it landed. (A chi-square gate that let go of a foot whose
+  kinematics disagreed with the filter made the tracker fall on 6 of 51 clips instead of 1.)
 
 `EstimatedRobot` is what the controllers read instead of the simulator: a MuJoCo model and a
 `data` whose qpos / qvel / body poses are the measured joints and the estimated base, with the
@@ -52,7 +52,6 @@ class EstimatorConfig:
     accel_noise: float = 2.0  # m/s^2: the prediction's process noise
     position_noise: float = 0.003  # m: leg-kinematics position measurement
     velocity_noise: float = 0.05  # m/s: leg-kinematics velocity measurement
-    gate: float = 22.5  # chi-square, 6 dof, 99.9 %: a foot's innovation beyond it is rejected
 
 
 class BaseEstimator:
@@ -125,27 +124,18 @@ class BaseEstimator:
             elif not on_floor:
                 self.latched[i] = None
             stance.append(self.latched[i] is not None)
-        for i in range(2):
-            if self.latched[i] is not None and not self._correct(self.latched[i] - pos[i], -vel[i]):
-                # The foot moves against the filter's belief (it slipped or lifted): it carries
-                # no weight now and is latched again where it next rests.
-                self.latched[i] = None
-                stance[i] = False
         self.stance = (stance[0], stance[1])
+        for i in range(2):
+            if self.latched[i] is not None:
+                self._correct(self.latched[i] - pos[i], -vel[i])
 
-    def _correct(self, p_meas: np.ndarray, v_meas: np.ndarray) -> bool:
-        """Kalman update with one foot's kinematics, unless the innovation fails the gate."""
+    def _correct(self, p_meas: np.ndarray, v_meas: np.ndarray) -> None:
+        """Kalman update with one stance foot's kinematics."""
         c = self.config
         Rm = np.diag([c.position_noise**2] * 3 + [c.velocity_noise**2] * 3)
-        S = self.P + Rm
-        S_inv = np.linalg.inv(S)
-        y = np.concatenate([p_meas, v_meas]) - self.x
-        if float(y @ S_inv @ y) > c.gate:
-            return False
-        K = self.P @ S_inv
-        self.x = self.x + K @ y
+        K = self.P @ np.linalg.inv(self.P + Rm)
+        self.x = self.x + K @ (np.concatenate([p_meas, v_meas]) - self.x)
         self.P = (np.eye(6) - K) @ self.P
-        return True
 
     @property
     def position(self) -> np.ndarray:

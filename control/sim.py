@@ -115,6 +115,10 @@ class G1Sim:
             self._fell = self._check_fall()
         return StepResult(time=self.data.time, fell=self._fell, unstable=self._unstable)
 
+    def ready(self) -> bool:
+        """Nothing to prepare before a step (a robot on DDS ramps to its first pose here)."""
+        return False
+
     def step_motors(self, targets: MotorTargets) -> StepResult:
         """One control period of the motor law under the robot's gains (control.command)."""
         return self.step(targets.servo_targets(self._kp, self._kd))

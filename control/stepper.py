@@ -48,9 +48,9 @@ class Stepper:
     def restart_state(self) -> None:
         """The estimate starts anew where the robot stands (after a reset). Its frame is the
         one the robot was reset in: the start pose is known, nothing true is read after it."""
-        self.safety.reset()
         if self.observer is not None:
             self.observer.restart(tuple(self.sim.root_pos[:2]))
+        self.safety.reset(self.sim.joint_pos)
 
     def anchor(self) -> None:
         """Put the reference root's height where the robot's pelvis is now (x, y stay)."""
@@ -65,6 +65,8 @@ class Stepper:
 
     def step(self) -> Step:
         """Advance one frame: the controller tracks the next reference frame."""
+        if self.sim.ready():  # a robot just ramped to its first pose: filter from there
+            self.safety.reset(self.sim.joint_pos)
         k = self.k + 1
         frame = self.reference.frame(k, self.root_offset)
         result = self.sim.step_motors(self.safety(self.controller.motor_targets(frame)))

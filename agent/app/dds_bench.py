@@ -55,13 +55,15 @@ def _read_stats(path: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def _inprocess_rmse(trace: list, config: SessionConfig) -> float:
+def _inprocess_rmse(trace: list, config: SessionConfig) -> float | None:
     """Replay the DDS run's reference in the in-process sim; joint RMSE between the runs."""
     from control.controllers import make_controller
     from control.motion import G1Motion
     from control.rollout import rollout
     from control.sim import G1Sim
 
+    if len(trace) < 3:
+        return None
     ref = np.stack([r for r, _ in trace])
     dds_q = np.stack([q for _, q in trace])
     motion = G1Motion(root_pos=ref[:, :3], root_quat=ref[:, 3:7], joint_pos=ref[:, 7:], fps=50.0)
@@ -123,7 +125,7 @@ def run_dds_bench(interface: str = "lo", domain: int = 7,
                 }
                 crc = sim_stats["crc_errors"] + robot.stats.crc_errors
                 faults = session.sim.fault
-                late = sum(1 for w in robot.late_steps if w > 0.02)
+                late = robot.late_steps
                 kept = robot.kept_steps
                 realtime = int(robot.link.block["realtime"])
                 watchdog = _watchdog_ms(session, sim) if faults is None else None
@@ -138,7 +140,7 @@ def run_dds_bench(interface: str = "lo", domain: int = 7,
         "latency_ms_p99": sim_stats["latency_ms_p99"],
         "crc_errors": crc,
         "falls": sim_stats["falls"] + (1 if faults else 0),
-        "rmse_vs_inprocess": round(rmse, 5),
+        "rmse_vs_inprocess": round(rmse, 5) if rmse is not None else None,
         "watchdog_ms": round(watchdog, 1) if watchdog is not None else None,
         "turns": len(session.turns),
         "frames": len(session.trace),

@@ -96,6 +96,16 @@ class Session:
         self.report = report or (lambda message: print(message, file=sys.stderr))
         self.sim = open_robot(config)
         self.sim_is_robot = config.link != "sim"
+        try:
+            self._setup(config, record, synthesizer, llm)
+        except BaseException:  # a robot on DDS is left damped, its command process ended
+            close_robot = getattr(self.sim, "close", None)
+            if close_robot is not None:
+                close_robot()
+            raise
+
+    def _setup(self, config: SessionConfig, record, synthesizer, llm) -> None:
+        """Everything of __init__ after the robot is open."""
         kwargs = {"checkpoint": config.checkpoint} if config.controller == "policy" else {}
         self.controller = make_controller(config.controller, self.sim, **kwargs)
         self.tts = get_tts(config.voice)

@@ -6,11 +6,11 @@ control.estimation.EstimatedRobot (measured joints and IMU, estimated base), sin
 robot nothing else exists. Underneath, a command process (control.unitree.link) answers every
 LowState (500 Hz on the robot) with a LowCmd_ at once: the latest 50 Hz targets held, q* dq*
 tau_ff with the gain set's kp kd, `mode_machine` copied from the state, the state's tick in
-reserve[0], the SDK's CRC. No command is sent before the first step (the start ramp), so the
-robot's own controller keeps it standing while the models load.
+reserve[0], the SDK's CRC. No command is sent before the session's first step (the start
+ramp): while the models load the robot stays as it is.
 
-Safety (control.safety): `reset(pose)` ramps from the measured pose to `pose` over `ramp_s`
-under the baseline controller; the watchdog damps every motor (kp 0, kd `damping_kd`) and
+Safety (control.safety): the first step ramps from the pose measured then to the session's
+first pose over `ramp_s` under the baseline controller; the watchdog damps every motor (kp 0, kd `damping_kd`) and
 fails the next step with `RobotFault` (control.unitree.link lists when); `close()` damps
 before it returns, on every exit. Between the session's steps (a
 reply being written, a user typing) a keeper thread stands the robot at its last targets under
@@ -37,6 +37,10 @@ from control.safety import SafetyConfig, TargetFilter, ramp_targets
 from control.sim import SimConfig, StepResult
 from control.unitree.channel import DdsConfig
 from control.unitree.link import Link, start_command_loop
+
+
+G1_29DOF_MACHINES = (5,)  # LowState_.mode_machine of the 29-DoF G1 (Unitree SDK2's G1 config)
+LINK_TIMEOUT_NS = 100_000_000  # no state passed on by the command process for 0.1 s
 
 
 class RobotConnectionError(UserError):
@@ -87,7 +91,6 @@ class DdsRobot(EstimatedRobot):
         self.dds, self.safety = dds, safety
         g = gains(config.robot.gain_set)
         self.kp, self.kd = g.kp.astype(np.float32), g.kd.astype(np.float32)
-        self.decimation = 1
         self.link = Link.create()
         self._process = None
         self._targets: MotorTargets | None = None
@@ -101,7 +104,9 @@ class DdsRobot(EstimatedRobot):
         self._last_step = 0.0
         self._keeper = threading.Thread(target=self._keep, name="g1talk-keeper", daemon=True)
         self._pending: np.ndarray | None = None  # the pose the first step ramps to
-        self.late_steps: list[float] = []  # s each late control step started after its time
+        self._stepping = False  # the main thread is computing a step: the keeper waits
+        self._estimated_at: float | None = None
+        self.late_steps = 0  # 50 Hz steps that began more than a period late
         self.kept_steps = 0  # control periods the keeper filled
 
     @property
@@ -129,6 +134,12 @@ class DdsRobot(EstimatedRobot):
                     f"no LowState on {self.dds.interface} domain {self.dds.domain} within "
                     f"{timeout_s:.0f} s: is the robot (or `g1talk robot sim`) running there?")
             time.sleep(0.01)
+        machine = int(self.link.state()["mode_machine"])
+        if machine not in G1_29DOF_MACHINES:
+            self.close()
+            raise RobotConnectionError(
+                f"the robot on {self.dds.interface} reports mode_machine {machine}: not the "
+                f"29-DoF G1 g1talk drives ({', '.join(map(str, G1_29DOF_MACHINES))})")
         self.restart()
 
     def measurement(self) -> RobotMeasurement:
@@ -141,18 +152,47 @@ class DdsRobot(EstimatedRobot):
         )  # fmt: skip
 
     def _set_targets(self, t: MotorTargets) -> None:
+        if not (np.all(np.isfinite(t.q)) and np.all(np.isfinite(t.dq))
+                and np.all(np.isfinite(t.tau))):  # fmt: skip
+            self.link.trip("the controller produced a non-finite target")
+            raise RobotFault(f"robot damped: {self.fault}")
         self._targets = t
         self.link.put_targets(t.q, t.dq, t.tau, self.kp, self.kd)
 
+    def _check_link(self) -> None:
+        """Raise RobotFault when the watchdog damped, or the command process is gone or stuck."""
+        if self.fault is None:
+            if self._process is not None and self._process.poll() is not None:
+                self.link.trip(f"the command process exited ({self._process.returncode})")
+            elif time.monotonic_ns() - int(self.link.block["state_ns"]) > LINK_TIMEOUT_NS:
+                self.link.trip("the command process stopped passing on LowStates")
+        if self.fault is not None:
+            raise RobotFault(f"robot damped: {self.fault}")
+
     # ------------------------------------------------------------------ the Stepper's side
     def reset(self, joint_pos: np.ndarray | None = None, root_xy=(0.0, 0.0), root_quat=None) -> None:
-        """Start estimating where the robot stands; the first step then ramps from the measured
-        pose to `joint_pos` (home) in real time. Until then nothing is commanded: the models
-        load while the robot's own controller still holds it."""
-        self.restart()
+        """The pose the robot ramps to when the session starts stepping (`ready`). Until then
+        nothing is commanded and the robot stays as it is (released for low-level control:
+        damped in its gantry) while the models load."""
         self._pending = home_pose() if joint_pos is None else np.asarray(joint_pos, np.float64)
 
+    def ready(self) -> bool:
+        """Before each control step's targets are computed: run the start ramp the first time
+        (True then: the Stepper restarts its filter at the pose reached), and keep the keeper
+        off while the step is being computed."""
+        self._check_link()
+        ramped = False
+        if self._pending is not None:
+            goal, self._pending = self._pending, None
+            self._ramp(goal)
+            ramped = True
+        with self._step_lock:
+            self._stepping = True
+        return ramped
+
     def _ramp(self, goal: np.ndarray) -> None:
+        """From the pose measured now to `goal` over `ramp_s`, under the baseline controller."""
+        self.restart()
         start = self.joint_pos
         self._filter.reset(start)
         steps = max(1, int(round(self.safety.ramp_s / CONTROL_DT)))
@@ -160,7 +200,7 @@ class DdsRobot(EstimatedRobot):
         for k in range(1, steps + 1):
             q = ramp_targets(start, goal, k * CONTROL_DT, self.safety.ramp_s)
             frame = ReferenceFrame(q, z, z, self.root_pos, np.array([1.0, 0.0, 0.0, 0.0]))
-            self.step_motors(self._stand.motor_targets(frame), filtered=False)
+            self.step_motors(self._filter(self._stand.motor_targets(frame)))
         if not self._keeper.is_alive():
             self._keeper.start()
 
@@ -171,51 +211,53 @@ class DdsRobot(EstimatedRobot):
         while self._running and self.fault is None:
             time.sleep(CONTROL_DT)
             with self._step_lock:
-                if time.perf_counter() - self._last_step < 2 * CONTROL_DT or self._targets is None:
+                idle = time.perf_counter() - self._last_step >= 2 * CONTROL_DT
+                if self._stepping or not idle or self._targets is None or self.fault is not None:
                     continue
-                q = self._targets.q.astype(np.float64)
                 meas = self.measurement()
-                if check_measurement(meas):
-                    self.update(meas, CONTROL_DT)
+                if not check_measurement(meas):
+                    self.link.trip("the robot reported a non-finite value")
+                    continue
+                self._estimate(meas)
+                q = self._targets.q.astype(np.float64)
                 frame = ReferenceFrame(q, z, z, self.root_pos, np.array([1.0, 0.0, 0.0, 0.0]))
-                t = self._stand.motor_targets(frame)
-                self._set_targets(MotorTargets(q, z, t.tau))
+                try:
+                    self._set_targets(MotorTargets(q, z, self._stand.motor_targets(frame).tau))
+                except RobotFault:
+                    return
                 self.kept_steps += 1
 
-    def step(self, ctrl: np.ndarray) -> StepResult:
-        """Folded servo targets (control.command): sent as q* with no feed-forward."""
-        z = np.zeros(NUM_JOINTS)
-        return self.step_motors(MotorTargets(np.asarray(ctrl, dtype=np.float64), z, z))
+    def _estimate(self, meas: RobotMeasurement) -> None:
+        """One estimator step over the time since the previous one."""
+        now = time.perf_counter()
+        dt = CONTROL_DT if self._estimated_at is None else now - self._estimated_at
+        self.update(meas, float(np.clip(dt, 0.002, 0.1)))
+        self._estimated_at = now
 
-    def step_motors(self, targets: MotorTargets, filtered: bool = True) -> StepResult:
-        """Hand the targets to the command thread and wait out the control period."""
-        if self.fault is not None:
-            raise RobotFault(f"robot damped: {self.fault}")
-        if self._pending is not None:
-            goal, self._pending = self._pending, None
-            self._ramp(goal)
-        if not filtered:  # the Stepper filters its controllers; the ramp filters here
-            targets = self._filter(targets)
+    def step_motors(self, targets: MotorTargets) -> StepResult:
+        """Hand filtered targets to the command process and wait out the control period."""
+        self._check_link()
         with self._step_lock:
             self._set_targets(targets)
+            self._last_step = time.perf_counter()
         now = time.perf_counter()
         self._tick_due = (now if self._tick_due is None or now - self._tick_due > 0.1
                           else self._tick_due) + CONTROL_DT  # fmt: skip
         wait = self._tick_due - time.perf_counter()
         if wait > 0:
             time.sleep(wait)
-        else:
-            self.late_steps.append(-wait)
+        elif -wait > CONTROL_DT:
+            self.late_steps += 1
         with self._step_lock:
             meas = self.measurement()
             if not check_measurement(meas):
                 self.link.trip("the robot reported a non-finite value")
             else:
-                self.update(meas, CONTROL_DT)
+                self._estimate(meas)
             self._last_step = time.perf_counter()
+            self._stepping = False
         self.time_s += CONTROL_DT
-        if self.fault is not None:
-            raise RobotFault(f"robot damped: {self.fault}")
+        self._check_link()
         return StepResult(time=self.time_s, fell=False, unstable=False)
 
     def apply_push(self, force_xyz, body=None) -> None:
@@ -237,12 +279,14 @@ class DdsRobot(EstimatedRobot):
         if not self._running:
             return
         self._running = False
+        if self._process is not None and self._process.poll() is None:
+            self.link.block["stop"] = 1  # first: the loop damps for 0.1 s, then ends
         if self._keeper.is_alive():
             self._keeper.join(timeout=1.0)
-        if self._process is not None and self._process.poll() is None:
-            self.link.block["stop"] = 1  # the loop damps for 0.1 s, then ends
+        if self._process is not None:
             try:
                 self._process.wait(timeout=2.0)
             except subprocess.TimeoutExpired:
                 self._process.kill()
+                self._process.wait()
         self.link.close()

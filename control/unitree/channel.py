@@ -109,11 +109,6 @@ class RawReader:
             raise DdsError(f"DDS take failed with code {ret}")
         return [data for data, info in ret if info.valid_data]
 
-    def take_latest(self) -> bytes | None:
-        """The newest waiting sample (older ones are dropped), or None."""
-        samples = self.take()
-        return samples[-1] if samples else None
-
 
 _DOMAINS: dict[int, tuple[str, object]] = {}  # Cyclone configures a domain once per process
 

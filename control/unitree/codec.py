@@ -12,7 +12,7 @@ wire is a 4-byte encapsulation header (`00 01 00 00`: plain CDR, little-endian) 
 `LOWCMD_DTYPE` and `LOWSTATE_DTYPE` are the structs; `new_lowcmd()` / `new_lowstate()` give a
 zeroed record to fill, `encode(record)` stamps its CRC and returns the sample's bytes, and
 `decode_lowcmd(data)` / `decode_lowstate(data)` return a read-only record and whether its CRC
-holds. tests/control/test_unitree.py checks both against cyclonedds' own serializer.
+holds. tests/control/test_unitree_wire.py checks both against cyclonedds' own serializer.
 """
 
 from __future__ import annotations

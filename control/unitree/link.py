@@ -4,7 +4,7 @@ Python threads share one interpreter lock: in the process that runs the LLM, the
 gesture models, a C call that holds the lock for a few hundred milliseconds (measured: up to
 0.3 s) would stall a 500 Hz thread and trip the robot's command timeout. So the loop that
 answers every LowState runs in its own process (`run_command_loop`, started by
-control.unitree.bridge with the spawn method) and shares with the controller process one block
+control.unitree.bridge with the a fresh interpreter) and shares with the controller process one block
 of shared memory (`LINK_DTYPE`):
 
 - the newest LowState whose CRC held (the C struct bytes) and when it arrived,
@@ -12,7 +12,11 @@ of shared memory (`LINK_DTYPE`):
 - the watchdog's verdict (fault, reason, when it damped) and the counters.
 
 Each side writes its part under a sequence number (odd while writing), and the reader copies
-until it sees the same even number before and after: no lock, no torn reads.
+until it sees the same even number before and after, a bounded number of times (a writer
+killed mid-write leaves the number odd: the command loop then holds the last complete
+targets, and the controller's own watchdog notices the dead process). The scheme
+relies on stores becoming visible in order, which x86 guarantees; on an ARM computer (the
+G1's own) numpy gives no memory barrier, and a torn LowState would fail its CRC check.
 
 The loop's watchdog damps every motor (kp 0, kd `damping_kd`) for good when the state is older
 than `state_timeout_s`, after `crc_storm` bad states in a row, on a non-finite joint, on a fall
@@ -32,19 +36,28 @@ import numpy as np
 from control.joints import NUM_JOINTS
 from control.safety import SafetyConfig
 from control.sim import FALL_TILT_DEG
-from control.unitree.codec import LOWSTATE_DTYPE, decode_lowstate, encode, new_lowcmd
+from control.unitree.codec import LOWSTATE_DTYPE, CodecError, decode_lowstate, encode, new_lowcmd
 from control.unitree.messages import LOWCMD_TOPIC, LOWSTATE_TOPIC, MODE_PR, MOTOR_ENABLE
 
 CONTROLLER_TIMEOUT_S = 0.5  # targets not renewed this long: the controller process hangs
 
 LINK_DTYPE = np.dtype([
-    ("state_seq", "<u8"), ("state", "u1", LOWSTATE_DTYPE.itemsize), ("state_age_ns", "<i8"),
+    ("state_seq", "<u8"), ("state", "u1", LOWSTATE_DTYPE.itemsize), ("state_ns", "<i8"),
     ("targets_seq", "<u8"), ("q", "<f4", NUM_JOINTS), ("dq", "<f4", NUM_JOINTS),
     ("tau", "<f4", NUM_JOINTS), ("kp", "<f4", NUM_JOINTS), ("kd", "<f4", NUM_JOINTS),
     ("active", "u1"), ("stop", "u1"), ("fault", "u1"), ("reason", "S160"),
     ("damped_at_ns", "<i8"), ("states", "<u8"), ("commands", "<u8"), ("crc_errors", "<u8"),
     ("realtime", "u1"),
 ])  # fmt: skip
+
+
+SEQLOCK_WAIT_S = 0.05
+SEQLOCK_MIN_TRIES = 10
+PARENT_GONE_DAMPING_S = 1.0  # the loop damps this long after the controller died, then ends
+
+
+class LinkTorn(RuntimeError):
+    """A part of the shared block stayed half-written (its writer died mid-write)."""
 
 
 class Link:
@@ -84,31 +97,44 @@ class Link:
             b[key] = value
         b[seq] += 1
 
-    def _read(self, seq: str, keys: tuple[str, ...]) -> dict:
+    def _read(self, seq: str, keys: tuple[str, ...]) -> dict | None:
+        """A consistent copy of `keys`, or None when the part stays torn (SEQLOCK_MIN_TRIES
+        tries and SEQLOCK_WAIT_S).
+        A reader that finds the part being written sleeps a little instead of spinning: the
+        command loop runs at real-time priority and would otherwise keep a preempted writer
+        from ever finishing (priority inversion)."""
         b = self.block
-        while True:
+        deadline = time.perf_counter() + SEQLOCK_WAIT_S
+        for attempt in range(1_000_000):
             s1 = int(b[seq])
-            if s1 % 2:
-                continue
-            out = {k: b[k].copy() for k in keys}
-            if int(b[seq]) == s1:
-                return out
+            if not s1 % 2:
+                out = {k: b[k].copy() for k in keys}
+                if int(b[seq]) == s1:
+                    return out
+            # A sleep can last long on a loaded computer: give up only after several tries.
+            if attempt >= SEQLOCK_MIN_TRIES and time.perf_counter() > deadline:
+                return None
+            time.sleep(20e-6)
+        return None
 
     def put_state(self, c_struct: bytes) -> None:
         self._write("state_seq", {"state": np.frombuffer(c_struct, np.uint8),
-                                  "state_age_ns": time.monotonic_ns()})  # fmt: skip
+                                  "state_ns": time.monotonic_ns()})  # fmt: skip
 
     def state(self) -> np.ndarray | None:
         """The newest LowState record (a copy), or None before the first."""
         if int(self.block["state_seq"]) == 0:
             return None
-        raw = self._read("state_seq", ("state",))["state"]
-        return np.frombuffer(raw.tobytes(), LOWSTATE_DTYPE).reshape(())
+        copy = self._read("state_seq", ("state",))
+        if copy is None:
+            raise LinkTorn("the LowState in shared memory stayed torn")
+        return np.frombuffer(copy["state"].tobytes(), LOWSTATE_DTYPE).reshape(())
 
     def put_targets(self, q, dq, tau, kp, kd) -> None:
         self._write("targets_seq", {"q": q, "dq": dq, "tau": tau, "kp": kp, "kd": kd, "active": 1})
 
     def targets(self) -> dict | None:
+        """The newest complete targets; None before the first, or while they stay torn."""
         if not int(self.block["active"]):
             return None
         return self._read("targets_seq", ("q", "dq", "tau", "kp", "kd"))
@@ -133,6 +159,12 @@ class Link:
                 pass
 
 
+def _finite(state: np.ndarray) -> bool:
+    imu, ms = state["imu_state"], state["motor_state"][:NUM_JOINTS]
+    return bool(all(np.all(np.isfinite(x)) for x in (imu["quaternion"], imu["gyroscope"],
+                                                      imu["accelerometer"], ms["q"], ms["dq"])))
+
+
 def _tilt_deg(state: np.ndarray) -> float:
     q = state["imu_state"]["quaternion"].astype(np.float64)
     up = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]) / max(float(q @ q), 1e-12)  # R[2, 2]
@@ -152,10 +184,20 @@ class CommandLoop:
         self.state_t: float | None = None
         self.targets_seq = 0
         self.targets_t = time.perf_counter()
+        self.last_targets: dict | None = None
 
     def run(self) -> None:
+        """Answer states until stopped; any error damps the robot before it propagates."""
+        try:
+            self._run()
+        except BaseException as exc:
+            self.link.trip(f"command process failed: {exc!r}"[:160])
+            self._damp_for(0.3)
+            raise
+
+    def _run(self) -> None:
         b = self.link.block
-        stop_at = None
+        end_at = None
         while True:
             self.reader.wait(0.005)
             fresh = self._take()
@@ -165,18 +207,31 @@ class CommandLoop:
             self._watch(now, fresh)
             if fresh is not None or self.link.fault is not None:
                 self._send(fresh)
-            if int(b["stop"]):
-                stop_at = stop_at or now
+            if int(b["stop"]) and end_at is None:
                 self.link.trip("stopped")
-                if now - stop_at > 0.1:  # damping sent for 0.1 s: done
-                    return
+                end_at = now + 0.1  # damping sent for 0.1 s, then done
+            if os.getppid() != self.parent and end_at is None:
+                self.link.trip("the controller process is gone")
+                end_at = now + PARENT_GONE_DAMPING_S
+            if end_at is not None and now > end_at:
+                return
+
+    def _damp_for(self, seconds: float) -> None:
+        """Send damping at 500 Hz for `seconds`, whatever else failed."""
+        t_end = time.perf_counter() + seconds
+        while time.perf_counter() < t_end:
+            try:
+                self._send(None)
+            except Exception:  # the writer itself is broken: nothing more to send with
+                return
+            time.sleep(0.002)
 
     def _take(self) -> np.ndarray | None:
         fresh = None
         for data in self.reader.take():
             try:
                 rec, ok = decode_lowstate(data)
-            except ValueError:
+            except CodecError:  # not a LowState of this size and encoding
                 ok = False
             if not ok:
                 self.link.block["crc_errors"] += 1
@@ -201,14 +256,12 @@ class CommandLoop:
             link.trip(f"no LowState for {1e3 * (now - self.state_t):.0f} ms (last tick {tick})")
         elif self.bad_run >= s.crc_storm:
             link.trip(f"{self.bad_run} LowStates in a row failed their CRC")
-        elif fresh is not None and not np.all(np.isfinite(fresh["motor_state"]["q"][:NUM_JOINTS])):
-            link.trip("the robot reported a non-finite joint position")
+        elif fresh is not None and not _finite(fresh):
+            link.trip("the robot reported a non-finite value")
         elif int(link.block["active"]) and fresh is not None and _tilt_deg(fresh) > FALL_TILT_DEG:
             link.trip(f"the robot fell (pelvis tilted {_tilt_deg(fresh):.0f} deg)")
         elif int(link.block["active"]) and now - self.targets_t > CONTROLLER_TIMEOUT_S:
             link.trip(f"the controller renewed no target for {now - self.targets_t:.1f} s")
-        elif os.getppid() != self.parent:
-            link.trip("the controller process is gone")
 
     def _send(self, state: np.ndarray | None) -> None:
         mc, n = self.cmd["motor_cmd"], NUM_JOINTS
@@ -220,7 +273,10 @@ class CommandLoop:
         else:
             t = self.link.targets()
             if t is None:
-                return  # not started: the robot's own controller still holds it
+                t = self.last_targets  # torn this once (the writer mid-write): hold the last
+            if t is None:
+                return  # not started: nothing is commanded before the first step
+            self.last_targets = t
             mc["mode"][:n] = MOTOR_ENABLE
             for key in ("q", "dq", "tau", "kp", "kd"):
                 mc[key][:n] = t[key]

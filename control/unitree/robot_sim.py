@@ -41,7 +41,7 @@ from control.robot import RobotConfig, RobotIndex, load_model
 from control.safety import SafetyConfig
 from control.sim import G1Sim, SimConfig
 from control.unitree.channel import Channel, DdsConfig
-from control.unitree.codec import decode_lowcmd, encode, new_lowstate
+from control.unitree.codec import CodecError, decode_lowcmd, encode, new_lowstate
 from control.unitree.messages import LOWCMD_TOPIC, LOWSTATE_TOPIC, MOTOR_ENABLE
 
 MODE_MACHINE_G1_29 = 5
@@ -168,7 +168,7 @@ class RobotSim:
         for data in reader.take():
             try:
                 rec, crc_ok = decode_lowcmd(data)
-            except ValueError:
+            except CodecError:  # not a LowCmd of this size and encoding: counted with the CRCs
                 crc_ok = False
             if not crc_ok:
                 self.stats.crc_errors += 1

@@ -103,3 +103,47 @@ def test_robot_sim_rejects_a_command_with_a_bad_crc():
     finally:
         sim.stop_event.set()
         thread.join(timeout=5.0)
+
+
+_CONTROLLER = """
+import sys, time
+import numpy as np
+from control.baseline import BaselineController
+from control.joints import home_pose
+from control.reference import ReferenceFrame
+from control.unitree.bridge import DdsRobot
+from control.unitree.channel import DdsConfig
+from control.safety import SafetyConfig
+
+robot = DdsRobot(DdsConfig("lo", 46), safety=SafetyConfig(ramp_s=0.5))
+robot.connect(timeout_s=15.0)
+robot.reset(home_pose())
+stand = BaselineController(robot)
+z = np.zeros(29)
+frame = ReferenceFrame(home_pose(), z, z, robot.root_pos, np.array([1.0, 0, 0, 0]))
+robot.ready()
+for _ in range(10):
+    robot.step_motors(stand.motor_targets(frame))
+print("standing", flush=True)
+time.sleep(60)
+"""
+
+
+def test_a_killed_controller_leaves_the_robot_damped():
+    sim, thread = _sim_in_thread(46, seconds=30.0)
+    proc = subprocess.Popen([sys.executable, "-c", _CONTROLLER], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "standing"
+        assert sim._command is not None and sim._command["motor_cmd"]["kp"][:29].min() > 0
+        proc.kill()  # SIGKILL: nothing of the controller runs any more, its command process does
+        proc.wait()
+        time.sleep(0.5)
+        mc = sim._command["motor_cmd"]
+        assert np.all(mc["kp"][:29] == 0.0) and np.all(mc["kd"][:29] > 0.0)  # damping
+        time.sleep(1.5)  # the command process damps for 1 s, then ends: the robot times out
+        assert sim.stats.timeouts == 1
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        sim.stop_event.set()
+        thread.join(timeout=5.0)

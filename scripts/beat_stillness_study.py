@@ -1,0 +1,141 @@
+"""Where the beat generator's wobble comes from: the beat-only arm motion of the corpus test
+split through the tokenizer, the sampler, a speed-adaptive filter and held arm codes.
+
+For each variant it prints the beat-only figures of gesture.models.between_gestures that the
+motion alone decides (median arm speed, motion beats per second, BC against the audio onsets)
+and the arm joints' RMSE against the recording where that means something:
+
+- the recording; the recording encoded and decoded at 6 and 12 levels (the tokenizer's floor);
+- the shipped Motion-GPT sampled at temperature 0.9 (the default), 0.6, 0.3, 0 (greedy);
+- the generated motion through a One-Euro filter (a low-pass whose cutoff rises with speed),
+  over a grid of (min cutoff Hz, beta);
+- the recording's tokens with the arm codes held while the recorded arms stay within eps rad
+  of the pose where the hold began (what a stillness token would give a perfect generator).
+
+    python scripts/beat_stillness_study.py CORPUS [--split test]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from control.joints import ARM_JOINTS
+from gesture.corpus.dataset import Corpus, arm_speed
+from gesture.models.between_gestures import BeatPart, beat_consistency, motion_beats
+from gesture.models.metrics import audio_onsets
+from gesture.models.motion_gpt import BeatGenerator
+
+FPS = 50.0
+ARMS = list(ARM_JOINTS)
+
+
+def one_euro(q: np.ndarray, min_cutoff: float, beta: float, d_cutoff: float = 1.0) -> np.ndarray:
+    """The One-Euro filter (Casiez et al. 2012) along time, per joint, at 50 fps."""
+    te = 1.0 / FPS
+
+    def alpha(fc):
+        return 1.0 / (1.0 + 1.0 / (2.0 * np.pi * fc * te))
+
+    out = np.empty_like(q)
+    out[0] = q[0]
+    dx = np.zeros(q.shape[1])
+    for t in range(1, len(q)):
+        dx = dx + alpha(d_cutoff) * ((q[t] - out[t - 1]) * FPS - dx)
+        out[t] = out[t - 1] + alpha(min_cutoff + beta * np.abs(dx)) * (q[t] - out[t - 1])
+    return out
+
+
+def hold_arm_codes(codes: dict, joint_pos: np.ndarray, eps: float) -> dict:
+    """Arm codes (levels, steps) repeated while the recorded arms stay within eps of the pose
+    where the hold began."""
+    arms = codes["arms"].copy()
+    anchor = None
+    for t in range(arms.shape[1]):
+        seg = joint_pos[4 * t : 4 * t + 4, ARMS]
+        if not len(seg):
+            break
+        if anchor is not None and np.abs(seg - anchor).max() < eps:
+            arms[:, t] = arms[:, t - 1]
+        else:
+            anchor = seg[-1]
+    return {**codes, "arms": arms}
+
+
+class Study:
+    def __init__(self, corpus: Corpus, split: str):
+        self.takes = [corpus.take(t) for t in corpus.take_ids(split)]
+        self.parts = [BeatPart.of(t) for t in self.takes]
+        self.onsets = [audio_onsets(t.audio) for t in self.takes]
+        self.gen = BeatGenerator.load()
+
+    def report(self, name: str, motions: list[np.ndarray], rmse: bool = False) -> None:
+        speeds, beats, seconds, bc_sum, bc_n, sq = [], 0, 0.0, 0.0, 0, []
+        for q, part, onsets, take in zip(motions, self.parts, self.onsets, self.takes):
+            q = q[: len(part.mask)]
+            s = arm_speed(q, FPS)
+            speeds.append(s[part.mask[: len(s)]])
+            times = motion_beats(q, FPS)
+            idx = np.clip(np.round(times * FPS).astype(int), 0, len(part.mask) - 1)
+            inside = times[part.mask[idx]] if len(times) else times
+            beats += len(inside)
+            seconds += part.seconds
+            total, n = beat_consistency(inside, onsets)
+            bc_sum, bc_n = bc_sum + total, bc_n + n
+            sq.append(((q - take.motion.joint_pos[: len(q)]) ** 2)[:, ARMS].mean())
+        line = (f"{name:34s} median arm speed {np.median(np.concatenate(speeds)):.3f} rad/s, "
+                f"{beats / seconds:.2f} beats/s, BC {bc_sum / max(bc_n, 1):.3f}")  # fmt: skip
+        if rmse:
+            line += f", arm RMSE {np.sqrt(np.mean(sq)):.4f} rad"
+        print(line, flush=True)
+
+    def decode(self, codes: dict, take) -> np.ndarray:
+        m = take.motion
+        return self.gen.tokenizer.decode(codes, levels=6, frames=m.num_frames,
+                                         start_pos=m.root_pos[0],
+                                         start_quat=m.root_quat[0]).joint_pos  # fmt: skip
+
+    def generated(self, temperature: float) -> list[np.ndarray]:
+        out = []
+        for k, take in enumerate(self.takes):
+            top_k = 1 if temperature <= 0 else 50
+            codes = self.gen.stream(k, temperature=temperature, top_k=top_k).generate(take.audio)
+            out.append(self.decode(codes, take))
+        return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("corpus")
+    parser.add_argument("--split", default="test")
+    args = parser.parse_args()
+    study = Study(Corpus(args.corpus), args.split)
+    tok = study.gen.tokenizer
+    recorded = [t.motion.joint_pos for t in study.takes]
+    study.report("recording", recorded)
+    for levels in (6, 12):
+        study.report(f"tokenized, {levels} levels",
+                     [tok.decode(tok.encode(t.motion), levels=levels, frames=t.motion.num_frames,
+                                 start_pos=t.motion.root_pos[0],
+                                 start_quat=t.motion.root_quat[0]).joint_pos
+                      for t in study.takes], rmse=True)  # fmt: skip
+    generated = {}
+    for temperature in (0.9, 0.6, 0.3, 0.0):
+        generated[temperature] = study.generated(temperature)
+        study.report(f"generated, T={temperature}", generated[temperature])
+    for min_cutoff, beta in ((1.0, 1.0), (0.3, 0.5), (0.1, 0.5), (0.05, 1.0), (0.02, 8.0)):
+        for temperature in (0.9, 0.6):
+            study.report(f"T={temperature}, One-Euro {min_cutoff} Hz, beta {beta}",
+                         [one_euro(q, min_cutoff, beta) for q in generated[temperature]])
+        study.report(f"recording, One-Euro {min_cutoff} Hz, beta {beta}",
+                     [one_euro(q, min_cutoff, beta) for q in recorded])
+    for eps in (0.01, 0.02, 0.04):
+        held = [study.decode(hold_arm_codes({k: v[:6] for k, v in tok.encode(t.motion).items()},
+                                            t.motion.joint_pos, eps), t)
+                for t in study.takes]  # fmt: skip
+        study.report(f"tokenized 6, arm codes held {eps} rad", held, rmse=True)
+
+
+if __name__ == "__main__":
+    main()
