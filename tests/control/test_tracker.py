@@ -525,8 +525,8 @@ def test_policy_only_pushes_the_policy_as_the_full_benchmark_does(monkeypatch):
 
     monkeypatch.setattr(control.tracker.bench, "rollout", fake_rollout)
     motion = random_gesture(5, seconds=2.0)
-    _evaluate_clip((0, motion, None, 11, ("policy", "baseline")))
+    _evaluate_clip((0, motion, None, 11, ("policy", "baseline"), "estimated"))
     both = list(pushes)
     pushes.clear()
-    _evaluate_clip((0, motion, None, 11, ("policy",)))
+    _evaluate_clip((0, motion, None, 11, ("policy",), "estimated"))
     assert [p[0] for p in both] == ["policy", "baseline"] and pushes == both[:1]
