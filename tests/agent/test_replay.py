@@ -34,6 +34,7 @@ def test_replay_writes_a_loadable_recording(two_second_recording):
     assert start == pytest.approx(0.0) and end == pytest.approx(2.0)
 
 
+@pytest.mark.slow  # seconds: the full suite runs it
 def test_recorded_meshes_move_with_the_robot(two_second_recording):
     out, _ = two_second_recording
     rec = read_recording(out, entity_filter="world/robot/right_wrist_yaw_link")

@@ -19,6 +19,7 @@ def test_reset_puts_soles_on_the_floor(sim):
     assert not sim.fell
 
 
+@pytest.mark.slow  # seconds: the full suite runs it
 def test_baseline_holds_home_pose_for_ten_seconds(sim):
     result = rollout(G1Motion.standing(10.0), sim, BaselineController(sim))
     assert not result.fell

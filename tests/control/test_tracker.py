@@ -281,6 +281,7 @@ def test_kernel_schedule_narrows_geometrically_between_its_knots():
     assert k.value(10_000) == pytest.approx(0.0025)
 
 
+@pytest.mark.slow  # several seconds: the full suite runs it
 def test_exploration_std_is_capped_by_its_schedule(tmp_path):
     cfg = _tiny_toy_config(iterations=1)
     cfg.policy.init_log_std = 0.0  # std 1

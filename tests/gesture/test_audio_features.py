@@ -103,6 +103,7 @@ def test_beats_of_a_steady_click_track() -> None:
     assert np.abs(f.beat_times[:, None] - clicks[None, :]).min(axis=1).max() < 0.03
 
 
+@pytest.mark.slow  # several seconds: the full suite runs it
 def test_pitch_of_a_tone_and_silence() -> None:
     y = np.concatenate([np.zeros(SR // 2, np.float32), tone(150.0, 1.0, 0.4)])
     f = A.extract(y, SR)

@@ -214,6 +214,7 @@ def test_ground_correction_from_the_feet(tmp_path):
     assert result.motion.root_pos[:, 2] == pytest.approx(0.793, abs=0.01)
 
 
+@pytest.mark.slow  # seconds: the full suite runs it
 def test_gesture_clip_quality(tmp_path):
     spec = seg_spec()
     root, rot = gesture_clip(spec, seconds=2.0, fps=60.0, seed=3)

@@ -235,6 +235,7 @@ def test_nothing_is_written_into_the_source_tree(retriever, cache_dir):
     assert list(cache_dir.glob("retrieval-*.npz"))
 
 
+@pytest.mark.slow  # several seconds: the full suite runs it
 def test_a_library_paraphrase_file_is_read(library, cache_dir, tmp_path):
     lib = GestureLibrary([library.get("HAND WAVE"), library.get("PALM HALT")])
     lib.save(tmp_path / "lib")

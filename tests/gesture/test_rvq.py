@@ -100,6 +100,7 @@ def test_missing_checkpoint_is_a_user_error(tmp_path):
     assert CHECKPOINT.name == "rvq.safetensors"
 
 
+@pytest.mark.slow  # several seconds: the full suite runs it
 def test_ctrl_c_saves_the_step_it_stopped_at(tmp_path, clips):
     import os
     import signal
