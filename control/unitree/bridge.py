@@ -164,7 +164,8 @@ class DdsRobot(EstimatedRobot):
         if self.fault is None:
             if self._process is not None and self._process.poll() is not None:
                 self.link.trip(f"the command process exited ({self._process.returncode})")
-            elif time.monotonic_ns() - int(self.link.block["state_ns"]) > LINK_TIMEOUT_NS:
+            elif (self._targets is not None
+                  and time.monotonic_ns() - int(self.link.block["state_ns"]) > LINK_TIMEOUT_NS):
                 self.link.trip("the command process stopped passing on LowStates")
         if self.fault is not None:
             raise RobotFault(f"robot damped: {self.fault}")

@@ -251,16 +251,18 @@ class CommandLoop:
         seq = int(link.block["targets_seq"])
         if seq != self.targets_seq:
             self.targets_seq, self.targets_t = seq, now
-        if now - self.state_t > s.state_timeout_s:
+        commanding = bool(int(link.block["active"]))
+        if commanding and now - self.state_t > s.state_timeout_s:
+            # Before the first target nothing is commanded: a late state harms nothing then.
             tick = int(self.link.state()["tick"])
             link.trip(f"no LowState for {1e3 * (now - self.state_t):.0f} ms (last tick {tick})")
         elif self.bad_run >= s.crc_storm:
             link.trip(f"{self.bad_run} LowStates in a row failed their CRC")
         elif fresh is not None and not _finite(fresh):
             link.trip("the robot reported a non-finite value")
-        elif int(link.block["active"]) and fresh is not None and _tilt_deg(fresh) > FALL_TILT_DEG:
+        elif commanding and fresh is not None and _tilt_deg(fresh) > FALL_TILT_DEG:
             link.trip(f"the robot fell (pelvis tilted {_tilt_deg(fresh):.0f} deg)")
-        elif int(link.block["active"]) and now - self.targets_t > CONTROLLER_TIMEOUT_S:
+        elif commanding and now - self.targets_t > CONTROLLER_TIMEOUT_S:
             link.trip(f"the controller renewed no target for {now - self.targets_t:.1f} s")
 
     def _send(self, state: np.ndarray | None) -> None:
