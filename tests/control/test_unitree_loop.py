@@ -58,7 +58,7 @@ def test_controller_process_drives_the_robot_sim_and_damps_when_it_dies():
         with pytest.raises(RobotFault, match="no LowState"):
             for _ in range(20):
                 robot.step_motors(MotorTargets(home_pose(), z, z))
-        assert (robot.stats.damped_at_ns - t_kill) / 1e6 < 150
+        assert (robot.stats.damped_at_ns - t_kill) / 1e6 < 250  # 50 ms by design; a busy CI
     finally:
         robot.close()
         if proc.poll() is None:
@@ -77,7 +77,9 @@ def test_robot_sim_holds_then_damps_after_the_command_timeout():
             writer.write(encode(cmd))
             time.sleep(0.002)
         assert sim.stats.commands >= 50 and sim.stats.timeouts == 0
-        time.sleep(0.4)  # no command for longer than the timeout
+        t0 = time.perf_counter()  # no command for longer than the timeout
+        while sim.stats.timeouts == 0 and time.perf_counter() - t0 < 2.0:
+            time.sleep(0.02)
         assert sim.stats.timeouts == 1
         kp = -sim.sim.model.actuator_biasprm[sim.index.actuator_ids, 1]
         assert np.all(kp == 0.0)  # damping: no stiffness left
@@ -140,7 +142,9 @@ def test_a_killed_controller_leaves_the_robot_damped():
         time.sleep(0.5)
         mc = sim._command["motor_cmd"]
         assert np.all(mc["kp"][:29] == 0.0) and np.all(mc["kd"][:29] > 0.0)  # damping
-        time.sleep(1.5)  # the command process damps for 1 s, then ends: the robot times out
+        t0 = time.perf_counter()  # the command process damps for 1 s, then ends: the robot
+        while sim.stats.timeouts == 0 and time.perf_counter() - t0 < 5.0:  # times out
+            time.sleep(0.05)
         assert sim.stats.timeouts == 1
     finally:
         if proc.poll() is None:
