@@ -20,8 +20,8 @@ EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 app = typer.Typer(
     name="g1talk",
-    help="Make a simulated Unitree G1 talk with meaningful co-speech gestures. Exit codes: 0 ok, "
-    "1 failure, 2 bad input or usage, 130 interrupted (Ctrl-C).",
+    help="Make a Unitree G1 (simulated, or over DDS) talk with meaningful co-speech gestures. "
+    "Exit codes: 0 ok, 1 failure, 2 bad input or usage, 130 interrupted (Ctrl-C).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -43,7 +43,7 @@ def _version(value: bool) -> None:
 def _root(show_version: bool = typer.Option(False, "--version", callback=_version,
                                             is_eager=True, help="Print the version and exit.")
           ) -> None:  # fmt: skip
-    """Make a simulated Unitree G1 talk with meaningful co-speech gestures."""
+    """Make a Unitree G1 (simulated, or over DDS) talk with meaningful co-speech gestures."""
 app.add_typer(bench_app, name="bench")
 train_app = typer.Typer(help="Train the project's models (resumable, logged, plotted).",
                         no_args_is_help=True)  # fmt: skip
