@@ -181,15 +181,6 @@ class BaselineController:
         return self.motor_targets(ref).servo_targets(self.kp, self.kd)
 
 
-def servo_targets(ref: ReferenceFrame, kp: np.ndarray, kd: np.ndarray,
-                  tau_ff: np.ndarray | None) -> np.ndarray:  # fmt: skip
-    """ctrl = q_ref + (kd qd_ref + tau_ff) / kp: PD with a target velocity and a feed-forward."""
-    ctrl = ref.joint_pos + (kd / kp) * ref.joint_vel
-    if tau_ff is not None:
-        ctrl = ctrl + tau_ff / kp
-    return ctrl
-
-
 class PDController:
     """Plain PD on the reference (what falls over): the floor every controller must beat."""
 
@@ -206,4 +197,4 @@ class PDController:
         return MotorTargets(ref.joint_pos, ref.joint_vel, np.zeros_like(ref.joint_pos))
 
     def targets(self, ref: ReferenceFrame) -> np.ndarray:
-        return servo_targets(ref, self.kp, self.kd, None)
+        return self.motor_targets(ref).servo_targets(self.kp, self.kd)

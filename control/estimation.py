@@ -29,7 +29,7 @@ import numpy as np
 
 from control.joints import NUM_JOINTS
 from control.motion.rotations import quat_normalize, quat_to_matrix
-from control.robot import CONTROL_DT, RobotIndex
+from control.robot import CONTROL_DT, RobotIndex, RobotStateAccess
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 STANCE_HEIGHT = 0.03  # m: a sole this close to the floor carries weight
@@ -146,12 +146,12 @@ class BaseEstimator:
         return self.x[3:].copy()
 
 
-class EstimatedRobot:
+class EstimatedRobot(RobotStateAccess):
     """The robot as its controller knows it: measured joints, IMU and estimated base.
 
-    Duck-types the read side of control.sim.G1Sim (model, data, index, config, joint_pos,
-    joint_vel, root_pos, root_quat, root_lin_vel, root_ang_vel_local, feet_loaded) so every
-    controller runs on it unchanged.
+    Has the read side of control.sim.G1Sim (model, data, index, config, the
+    control.robot.RobotStateAccess accessors, feet_loaded) so every controller runs on it
+    unchanged.
     """
 
     def __init__(self, model: mujoco.MjModel, config, source=None,
@@ -204,30 +204,6 @@ class EstimatedRobot:
     @property
     def control_dt(self) -> float:
         return getattr(self.source, "control_dt", CONTROL_DT)
-
-    @property
-    def joint_pos(self) -> np.ndarray:
-        return self.data.qpos[self.index.qpos_adr].copy()
-
-    @property
-    def joint_vel(self) -> np.ndarray:
-        return self.data.qvel[self.index.dof_adr].copy()
-
-    @property
-    def root_pos(self) -> np.ndarray:
-        return self.data.qpos[:3].copy()
-
-    @property
-    def root_quat(self) -> np.ndarray:
-        return self.data.qpos[3:7].copy()
-
-    @property
-    def root_lin_vel(self) -> np.ndarray:
-        return self.data.qvel[:3].copy()
-
-    @property
-    def root_ang_vel_local(self) -> np.ndarray:
-        return self.data.qvel[3:6].copy()
 
 
 def check_measurement(meas: RobotMeasurement) -> bool:

@@ -34,6 +34,12 @@ class ReferenceFrame:
     root_quat: np.ndarray  # (4,) wxyz
     future_joint_pos: np.ndarray | None = None  # (len(FUTURE_OFFSETS), 29)
 
+    @staticmethod
+    def still(joint_pos: np.ndarray, root_pos: np.ndarray) -> ReferenceFrame:
+        """Standing still in `joint_pos` with the root at `root_pos`, upright, facing +x."""
+        z = np.zeros_like(joint_pos)
+        return ReferenceFrame(joint_pos, z, z, root_pos, np.array([1.0, 0.0, 0.0, 0.0]))
+
 
 def joint_derivatives(joint_pos: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Velocity and acceleration of a whole joint trajectory (T, n), the stream's stencil."""

@@ -229,6 +229,41 @@ class RobotIndex:
         )
 
 
+class RobotStateAccess:
+    """Joint and root state read from `self.data` through `self.index` (copies), shared by the
+    simulator (control.sim.G1Sim: the true state) and control.estimation.EstimatedRobot (what
+    the robot reports, the base estimated)."""
+
+    data: mujoco.MjData
+    index: RobotIndex
+
+    @property
+    def joint_pos(self) -> np.ndarray:
+        return self.data.qpos[self.index.qpos_adr].copy()
+
+    @property
+    def joint_vel(self) -> np.ndarray:
+        return self.data.qvel[self.index.dof_adr].copy()
+
+    @property
+    def root_pos(self) -> np.ndarray:
+        return self.data.qpos[:3].copy()
+
+    @property
+    def root_quat(self) -> np.ndarray:
+        return self.data.qpos[3:7].copy()
+
+    @property
+    def root_lin_vel(self) -> np.ndarray:
+        """World-frame linear velocity of the pelvis."""
+        return self.data.qvel[:3].copy()
+
+    @property
+    def root_ang_vel_local(self) -> np.ndarray:
+        """Pelvis angular velocity in its own frame (what an IMU gyro reads)."""
+        return self.data.qvel[3:6].copy()
+
+
 @functools.lru_cache(maxsize=1)
 def joint_limits() -> np.ndarray:
     """(29, 2) joint ranges in G1_JOINTS order, from the packaged model."""

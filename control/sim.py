@@ -15,7 +15,14 @@ from control.estimation import GRAVITY, RobotMeasurement
 from control.command import MotorTargets
 from control.joints import NUM_JOINTS, gains, home_pose
 from control.motion.rotations import quat_rotate
-from control.robot import CONTROL_DECIMATION, RobotConfig, RobotIndex, load_model, robot_contacts
+from control.robot import (
+    CONTROL_DECIMATION,
+    RobotConfig,
+    RobotIndex,
+    RobotStateAccess,
+    load_model,
+    robot_contacts,
+)
 
 FALL_HEIGHT = 0.55  # m, pelvis below this is a fall
 FALL_TILT_DEG = 45.0  # torso tilt from vertical beyond this is a fall
@@ -45,7 +52,7 @@ class StepResult:
     unstable: bool
 
 
-class G1Sim:
+class G1Sim(RobotStateAccess):
     """One simulated G1 on a floor."""
 
     def __init__(self, config: SimConfig = SimConfig(), model: mujoco.MjModel | None = None):
@@ -143,32 +150,6 @@ class G1Sim:
     @property
     def unstable(self) -> bool:
         return self._unstable
-
-    @property
-    def joint_pos(self) -> np.ndarray:
-        return self.data.qpos[self.index.qpos_adr].copy()
-
-    @property
-    def joint_vel(self) -> np.ndarray:
-        return self.data.qvel[self.index.dof_adr].copy()
-
-    @property
-    def root_pos(self) -> np.ndarray:
-        return self.data.qpos[:3].copy()
-
-    @property
-    def root_quat(self) -> np.ndarray:
-        return self.data.qpos[3:7].copy()
-
-    @property
-    def root_lin_vel(self) -> np.ndarray:
-        """World-frame linear velocity of the pelvis."""
-        return self.data.qvel[:3].copy()
-
-    @property
-    def root_ang_vel_local(self) -> np.ndarray:
-        """Pelvis angular velocity in its own frame (what an IMU gyro reads)."""
-        return self.data.qvel[3:6].copy()
 
     def projected_gravity(self) -> np.ndarray:
         """Gravity direction in the pelvis frame (0, 0, -1 when upright)."""

@@ -32,6 +32,24 @@ from control.unitree.codec import decode_lowcmd, decode_lowstate, encode, new_lo
 from control.unitree.messages import LOWCMD_TOPIC, LOWSTATE_TOPIC
 
 
+def _collect(reader, decode, send, times: int, period: float, keep: Path | None
+             ) -> tuple[int, int]:  # fmt: skip
+    """`send()` `times` times, `period` s apart, taking what arrives meanwhile: (samples
+    received, samples whose CRC held); the last sample is written to `keep` when given."""
+    got = good = 0
+    last = None
+    for _ in range(times):
+        send()
+        time.sleep(period)
+        for data in reader.take():
+            got += 1
+            good += decode(data)[1]
+            last = data
+    if keep is not None and last is not None:
+        keep.write_bytes(bytes(last))
+    return got, good
+
+
 def _as_robot(channel: Channel, peer, vectors: Path | None) -> dict:
     writer, reader = channel.writer(LOWSTATE_TOPIC), channel.reader(LOWCMD_TOPIC)
     stop = threading.Event()
@@ -55,19 +73,10 @@ def _as_robot(channel: Channel, peer, vectors: Path | None) -> dict:
         seen = peer.read_low_state()
     cmd = peer.create_zero_command()
     cmd.q_target, cmd.kp, cmd.kd = list(np.linspace(0, 0.28, 29)), [40.0] * 29, [1.0] * 29
-    got = good = 0
-    last = None
-    for _ in range(200):
-        peer.write_low_command(cmd)
-        time.sleep(0.002)
-        for data in reader.take():
-            got += 1
-            good += decode_lowcmd(data)[1]
-            last = data
+    got, good = _collect(reader, decode_lowcmd, lambda: peer.write_low_command(cmd), 200, 0.002,
+                         vectors and vectors / "lowcmd_unitree_sdk.bin")  # fmt: skip
     stop.set()
     thread.join()
-    if vectors is not None and last is not None:
-        (vectors / "lowcmd_unitree_sdk.bin").write_bytes(bytes(last))
     return {"peer_read_state_q0": round(float(seen.motor.q[0]), 4),
             "peer_read_mode_machine": int(seen.mode_machine),
             "lowcmd_received": got, "lowcmd_crc_ok": good}  # fmt: skip
@@ -83,17 +92,8 @@ def _as_controller(channel: Channel, peer, vectors: Path | None) -> dict:
     imu = state.imu
     imu.quat, imu.omega, imu.accel = [0.9, 0.1, 0.2, 0.3], [0.1, 0.2, 0.3], [0.0, 0.0, 9.8]
     state.imu = imu
-    got = good = 0
-    last = None
-    for _ in range(100):
-        peer.publish_low_state(state)
-        time.sleep(0.003)
-        for data in reader.take():
-            got += 1
-            good += decode_lowstate(data)[1]
-            last = data
-    if vectors is not None and last is not None:
-        (vectors / "lowstate_unitree_sdk.bin").write_bytes(bytes(last))
+    got, good = _collect(reader, decode_lowstate, lambda: peer.publish_low_state(state), 100,
+                         0.003, vectors and vectors / "lowstate_unitree_sdk.bin")  # fmt: skip
     cmd = new_lowcmd()
     mc = cmd["motor_cmd"]
     mc["q"][:29], mc["kp"][:29], mc["mode"][:29] = 0.1, 50.0, 1

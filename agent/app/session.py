@@ -98,11 +98,16 @@ class Session:
         self.sim_is_robot = config.link != "sim"
         try:
             self._setup(config, record, synthesizer, llm)
-        except BaseException:  # a robot on DDS is left damped, its command process ended
-            close_robot = getattr(self.sim, "close", None)
-            if close_robot is not None:
-                close_robot()
+        except BaseException:
+            self._release_robot()
             raise
+
+    def _release_robot(self) -> None:
+        """A robot on DDS is left damped and its command process ended (the sim has nothing to
+        release)."""
+        close = getattr(self.sim, "close", None)
+        if close is not None:
+            close()
 
     def _setup(self, config: SessionConfig, record, synthesizer, llm) -> None:
         """Everything of __init__ after the robot is open."""
@@ -198,11 +203,14 @@ class Session:
             self.recorder.log_event(t, text, level=level, kind=kind)
 
     def _log_frame(self, k: int) -> None:
+        if self.trace is None and self.recorder is None:
+            return
+        ref = self.stepper.reference_qpos(k)
         if self.trace is not None:
-            self.trace.append((self.stepper.reference_qpos(k), self.sim.joint_pos))
+            self.trace.append((ref, self.sim.joint_pos))
         if self.recorder is None:
             return
-        self.recorder.log_frame(k / FPS, self.sim.data, self.stepper.reference_qpos(k))
+        self.recorder.log_frame(k / FPS, self.sim.data, ref)
         self._frames_since_flush += 1
         if self._frames_since_flush >= FLUSH_FRAMES:
             self.recorder.flush()
@@ -337,9 +345,7 @@ class Session:
                 self.log_event(self.time, f"session end: {len(self.turns)} turns, "
                                f"{self.falls} falls", kind="session")  # fmt: skip
         finally:
-            close_robot = getattr(self.sim, "close", None)
-            if close_robot is not None:  # a robot on DDS: damp it before anything else
-                close_robot()
+            self._release_robot()  # a robot on DDS: damped before anything else
             self.stage_pool.shutdown(wait=False, cancel_futures=True)
             if self.player is not None:
                 self.player.wait()

@@ -363,9 +363,7 @@ class TrackerController:
         return self._actor(self.observation(ref))
 
     def targets(self, ref: ReferenceFrame) -> np.ndarray:
-        a = self.action(ref)
-        self.state.last_action = a
-        return self.baseline.targets(ref) + self.alpha * np.tanh(a)
+        return self.motor_targets(ref).servo_targets(self.baseline.kp, self.baseline.kd)
 
     def motor_targets(self, ref: ReferenceFrame) -> MotorTargets:
         """The baseline's targets with the policy's residual on q*."""

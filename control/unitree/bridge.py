@@ -22,7 +22,7 @@ from __future__ import annotations
 import subprocess
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -37,7 +37,6 @@ from control.safety import SafetyConfig, TargetFilter, ramp_targets
 from control.sim import SimConfig, StepResult
 from control.unitree.channel import DdsConfig
 from control.unitree.link import Link, start_command_loop
-
 
 G1_29DOF_MACHINES = (5,)  # LowState_.mode_machine of the 29-DoF G1 (Unitree SDK2's G1 config)
 LINK_TIMEOUT_NS = 100_000_000  # no state passed on by the command process for 0.1 s
@@ -58,7 +57,6 @@ class BridgeStats:
     """The command process's counters, read from the shared block."""
 
     link: Link
-    started: float = field(default_factory=time.perf_counter)
 
     @property
     def states(self) -> int:
@@ -75,11 +73,6 @@ class BridgeStats:
     @property
     def damped_at_ns(self) -> int | None:
         return int(self.link.block["damped_at_ns"]) if self.link.fault else None
-
-    def rates(self) -> dict:
-        dt = max(time.perf_counter() - self.started, 1e-9)
-        return {"state_hz": round(self.states / dt, 1), "cmd_hz": round(self.commands / dt, 1),
-                "crc_errors": self.crc_errors}  # fmt: skip
 
 
 class DdsRobot(EstimatedRobot):
@@ -196,11 +189,10 @@ class DdsRobot(EstimatedRobot):
         self.restart()
         start = self.joint_pos
         self._filter.reset(start)
-        steps = max(1, int(round(self.safety.ramp_s / CONTROL_DT)))
-        z = np.zeros(NUM_JOINTS)
+        steps = max(1, round(self.safety.ramp_s / CONTROL_DT))
         for k in range(1, steps + 1):
             q = ramp_targets(start, goal, k * CONTROL_DT, self.safety.ramp_s)
-            frame = ReferenceFrame(q, z, z, self.root_pos, np.array([1.0, 0.0, 0.0, 0.0]))
+            frame = ReferenceFrame.still(q, self.root_pos)
             self.step_motors(self._filter(self._stand.motor_targets(frame)))
         if not self._keeper.is_alive():
             self._keeper.start()
@@ -208,32 +200,33 @@ class DdsRobot(EstimatedRobot):
     def _keep(self) -> None:
         """While the session does not step (a reply being written, a user typing), stand at
         the last targets under the baseline at 50 Hz: held targets alone let the robot drift."""
-        z = np.zeros(NUM_JOINTS)
         while self._running and self.fault is None:
             time.sleep(CONTROL_DT)
             with self._step_lock:
                 idle = time.perf_counter() - self._last_step >= 2 * CONTROL_DT
                 if self._stepping or not idle or self._targets is None or self.fault is not None:
                     continue
-                meas = self.measurement()
-                if not check_measurement(meas):
-                    self.link.trip("the robot reported a non-finite value")
+                if not self._observe():
                     continue
-                self._estimate(meas)
-                q = self._targets.q.astype(np.float64)
-                frame = ReferenceFrame(q, z, z, self.root_pos, np.array([1.0, 0.0, 0.0, 0.0]))
+                frame = ReferenceFrame.still(self._targets.q.astype(np.float64), self.root_pos)
                 try:
-                    self._set_targets(MotorTargets(q, z, self._stand.motor_targets(frame).tau))
+                    self._set_targets(self._stand.motor_targets(frame))
                 except RobotFault:
                     return
                 self.kept_steps += 1
 
-    def _estimate(self, meas: RobotMeasurement) -> None:
-        """One estimator step over the time since the previous one."""
+    def _observe(self) -> bool:
+        """One estimator step on the newest report (False, and the robot damped, when the report
+        is not finite), over the time since the previous step."""
+        meas = self.measurement()
+        if not check_measurement(meas):
+            self.link.trip("the robot reported a non-finite value")
+            return False
         now = time.perf_counter()
         dt = CONTROL_DT if self._estimated_at is None else now - self._estimated_at
         self.update(meas, float(np.clip(dt, 0.002, 0.1)))
         self._estimated_at = now
+        return True
 
     def step_motors(self, targets: MotorTargets) -> StepResult:
         """Hand filtered targets to the command process and wait out the control period."""
@@ -250,11 +243,7 @@ class DdsRobot(EstimatedRobot):
         elif -wait > CONTROL_DT:
             self.late_steps += 1
         with self._step_lock:
-            meas = self.measurement()
-            if not check_measurement(meas):
-                self.link.trip("the robot reported a non-finite value")
-            else:
-                self._estimate(meas)
+            self._observe()
             self._last_step = time.perf_counter()
             self._stepping = False
         self.time_s += CONTROL_DT

@@ -117,20 +117,15 @@ _DOMAINS_LOCK = threading.Lock()
 
 
 def _domain(domain_type, config: DdsConfig):
-    with _DOMAINS_LOCK:
-        return _open_domain(domain_type, config)
-
-
-def _open_domain(domain_type, config: DdsConfig):
+    """The process's Domain of `config.domain`, opened with this interface's XML once."""
     xml = config.xml()
-    if config.domain in _DOMAINS:
+    with _DOMAINS_LOCK:
+        if config.domain not in _DOMAINS:
+            _DOMAINS[config.domain] = (xml, domain_type(config.domain, xml))
         known, domain = _DOMAINS[config.domain]
-        if known != xml:
-            raise DdsError(f"DDS domain {config.domain} is already open on another interface "
-                           "in this process")  # fmt: skip
-        return domain
-    domain = domain_type(config.domain, xml)
-    _DOMAINS[config.domain] = (xml, domain)
+    if known != xml:
+        raise DdsError(f"DDS domain {config.domain} is already open on another interface "
+                       "in this process")  # fmt: skip
     return domain
 
 

@@ -35,7 +35,7 @@ import numpy as np
 from control.baseline import BaselineController
 from control.errors import UserError
 from control.joints import NUM_JOINTS, gains, home_pose
-from control.motion.rotations import matrix_to_euler, quat_rotate, quat_to_matrix
+from control.motion.rotations import matrix_to_euler, quat_to_matrix
 from control.reference import ReferenceFrame
 from control.robot import RobotConfig, RobotIndex, load_model
 from control.safety import SafetyConfig
@@ -50,7 +50,6 @@ MODE_MACHINE_G1_29 = 5
 class RobotSimError(UserError):
     """A bad robot-sim option."""
 
-_GRAVITY = np.array([0.0, 0.0, -9.81])
 
 
 @dataclass(frozen=True)
@@ -155,11 +154,7 @@ class RobotSim:
     def _stand(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The standing law at home: PD plus inverse dynamics, renewed at 50 Hz."""
         if self._stand_law is None or self._steps % 10 == 0:
-            q = home_pose()
-            z = np.zeros(NUM_JOINTS)
-            root = self.sim.root_pos.copy()
-            frame = ReferenceFrame(q, z, z, root, np.array([1.0, 0.0, 0.0, 0.0]))
-            t = self._standing.motor_targets(frame)
+            t = self._standing.motor_targets(ReferenceFrame.still(home_pose(), self.sim.root_pos))
             kp, kd = self._default_kp, self._default_kd
             self._stand_law = (kp, kd, kp * t.q + kd * t.dq + t.tau)
         return self._stand_law
@@ -188,18 +183,17 @@ class RobotSim:
 
     # ------------------------------------------------------------------ state
     def _publish(self, writer) -> None:
-        s, d, idx = self._state, self.sim.data, self.index
-        quat = d.qpos[3:7]
-        conj = quat * np.array([1.0, -1.0, -1.0, -1.0])
+        s, d = self._state, self.sim.data
+        meas = self.sim.measurement()  # the IMU and encoders, as the in-process path reads them
         imu = s["imu_state"]
-        imu["quaternion"] = quat
-        imu["gyroscope"] = d.qvel[3:6]
-        imu["accelerometer"] = quat_rotate(conj, d.qacc[:3] - _GRAVITY)
-        imu["rpy"] = matrix_to_euler(quat_to_matrix(quat), "ZYX")[::-1]  # R = Rz Ry Rx
+        imu["quaternion"] = meas.quat
+        imu["gyroscope"] = meas.gyro
+        imu["accelerometer"] = meas.accel
+        imu["rpy"] = matrix_to_euler(quat_to_matrix(meas.quat), "ZYX")[::-1]  # R = Rz Ry Rx
         ms = s["motor_state"]
-        ms["q"][:NUM_JOINTS] = d.qpos[idx.qpos_adr]
-        ms["dq"][:NUM_JOINTS] = d.qvel[idx.dof_adr]
-        ms["tau_est"][:NUM_JOINTS] = d.actuator_force[idx.actuator_ids]
+        ms["q"][:NUM_JOINTS] = meas.joint_pos
+        ms["dq"][:NUM_JOINTS] = meas.joint_vel
+        ms["tau_est"][:NUM_JOINTS] = d.actuator_force[self.index.actuator_ids]
         tick = round(d.time * 1000.0) & 0xFFFFFFFF
         s["tick"] = tick
         data = encode(s)

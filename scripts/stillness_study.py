@@ -12,7 +12,7 @@ and the arm joints' RMSE against the recording where that means something:
 - the recording's tokens with the arm codes held while the recorded arms stay within eps rad
   of the pose where the hold began (what a stillness token would give a perfect generator).
 
-    python scripts/beat_stillness_study.py CORPUS [--split test]
+    python scripts/stillness_study.py CORPUS [--split test]
 """
 
 from __future__ import annotations
