@@ -54,19 +54,27 @@ class EstimatorConfig:
     velocity_noise: float = 0.05  # m/s: leg-kinematics velocity measurement
 
 
-class BaseEstimator:
-    """Pelvis position and velocity from IMU and stance-leg kinematics (module docstring)."""
+def _rows(a) -> np.ndarray:
+    return np.atleast_2d(np.asarray(a, float))
 
-    def __init__(self, model: mujoco.MjModel, config: EstimatorConfig = EstimatorConfig()):
+
+class BaseEstimator:
+    """Pelvis position and velocity from IMU and stance-leg kinematics (module docstring), for
+    `count` robots at once: one on a robot, every environment in training, so the policy learns
+    on the estimate it will read."""
+
+    def __init__(self, model: mujoco.MjModel, config: EstimatorConfig = EstimatorConfig(),
+                 count: int = 1):  # fmt: skip
         self.model = model
         self.config = config
+        self.count = count
         self.index = RobotIndex.of(model)
         self._kin = mujoco.MjData(model)  # pelvis at the origin, for the feet relative to it
         self._soles = [self._sole_geoms(foot) for foot in self.index.feet]
-        self.x = np.zeros(6)  # p, v (world)
-        self.P = np.eye(6)
-        self.latched: list[np.ndarray | None] = [None, None]
-        self.stance = (True, True)
+        self.x = np.zeros((count, 6))  # p, v (world)
+        self.P = np.tile(np.eye(6), (count, 1, 1))
+        self.latched = np.zeros((count, 2, 3))  # each stance foot's world point
+        self.in_stance = np.ones((count, 2), bool)
         self._jacp = np.zeros((3, model.nv))
 
     def _sole_geoms(self, body: int) -> np.ndarray:
@@ -74,76 +82,95 @@ class BaseEstimator:
         return np.array([g for g in range(m.ngeom) if m.geom_bodyid[g] == body
                          and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE])  # fmt: skip
 
-    def _relative(self, meas: RobotMeasurement) -> tuple[list[np.ndarray], list[np.ndarray], list[float]]:
-        """Per foot: its point relative to the pelvis (world axes), that point's velocity from
-        the joints and the base rotation, and its lowest sole's height above the pelvis."""
-        d, idx = self._kin, self.index
+    def _relative(self, meas: RobotMeasurement, rows: np.ndarray):
+        """For robots `rows`, per foot (n, 2, ...): its point relative to the pelvis (world
+        axes), that point's velocity from the joints and the base rotation, and its lowest
+        sole's height above the pelvis."""
+        d, idx, m = self._kin, self.index, self.model
+        quat, gyro = _rows(meas.quat), _rows(meas.gyro)
+        q, dq = _rows(meas.joint_pos), _rows(meas.joint_vel)
+        pos, vel = np.zeros((len(rows), 2, 3)), np.zeros((len(rows), 2, 3))
+        low = np.zeros((len(rows), 2))
         d.qpos[:3] = 0.0
-        d.qpos[3:7] = quat_normalize(meas.quat)
-        d.qpos[idx.qpos_adr] = meas.joint_pos
         d.qvel[:] = 0.0
-        d.qvel[3:6] = meas.gyro
-        d.qvel[idx.dof_adr] = meas.joint_vel
-        mujoco.mj_kinematics(self.model, d)
-        mujoco.mj_comPos(self.model, d)
-        pos, vel, low = [], [], []
-        for foot, soles in zip(idx.feet, self._soles):
-            point = d.xpos[foot].copy()
-            mujoco.mj_jac(self.model, d, self._jacp, None, point, foot)
-            pos.append(point)
-            vel.append(self._jacp @ d.qvel)
-            low.append(float(d.geom_xpos[soles, 2].min()) - _SOLE_RADIUS)
+        for n, r in enumerate(rows):
+            d.qpos[3:7] = quat_normalize(quat[r])
+            d.qpos[idx.qpos_adr] = q[r]
+            d.qvel[3:6] = gyro[r]
+            d.qvel[idx.dof_adr] = dq[r]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            for k, (foot, soles) in enumerate(zip(idx.feet, self._soles)):
+                point = d.xpos[foot]
+                mujoco.mj_jac(m, d, self._jacp, None, point, foot)
+                pos[n, k] = point
+                vel[n, k] = self._jacp @ d.qvel
+                low[n, k] = d.geom_xpos[soles, 2].min() - _SOLE_RADIUS
         return pos, vel, low
 
-    def reset(self, meas: RobotMeasurement, xy: tuple[float, float] = (0.0, 0.0)) -> None:
-        """Start standing: the lowest sole on the floor, the pelvis above (x, y)."""
-        pos, _, low = self._relative(meas)
-        p = np.array([xy[0], xy[1], -min(low)])
-        self.x = np.concatenate([p, np.zeros(3)])
-        self.P = np.diag([1e-4] * 3 + [1e-2] * 3)
-        self.latched = [p + r for r in pos]
-        self.stance = (True, True)
+    def reset(self, meas: RobotMeasurement, xy=(0.0, 0.0), rows=None) -> None:
+        """Start robots `rows` (default all) standing: the lowest sole on the floor, the pelvis
+        above `xy` ((2,) or (n, 2)). `meas` holds every robot's report."""
+        rows = np.arange(self.count) if rows is None else np.asarray(rows, int)
+        if len(rows) == 0:
+            return
+        pos, _, low = self._relative(meas, rows)
+        p = np.zeros((len(rows), 3))
+        p[:, :2] = np.broadcast_to(np.asarray(xy, float), (len(rows), 2))
+        p[:, 2] = -low.min(axis=1)
+        self.x[rows] = np.concatenate([p, np.zeros((len(rows), 3))], axis=1)
+        self.P[rows] = np.diag([1e-4] * 3 + [1e-2] * 3)
+        self.latched[rows] = p[:, None, :] + pos
+        self.in_stance[rows] = True
 
     def update(self, meas: RobotMeasurement, dt: float) -> None:
-        """One filter step: predict over `dt` with the IMU, correct with the stance feet."""
+        """One filter step for every robot: predict over `dt` with the IMU, correct with the
+        stance feet."""
         c = self.config
-        R = quat_to_matrix(quat_normalize(meas.quat))
-        a = R @ meas.accel + GRAVITY
+        R = quat_to_matrix(quat_normalize(_rows(meas.quat)))
+        a = np.einsum("bij,bj->bi", R.reshape(-1, 3, 3), _rows(meas.accel)) + GRAVITY
         F = np.eye(6)
         F[:3, 3:] = dt * np.eye(3)
-        self.x = F @ self.x + np.concatenate([0.5 * dt * dt * a, dt * a])
+        self.x = self.x @ F.T + np.concatenate([0.5 * dt * dt * a, dt * a], axis=1)
         G = np.vstack([0.5 * dt * dt * np.eye(3), dt * np.eye(3)])
         self.P = F @ self.P @ F.T + (c.accel_noise**2) * (G @ G.T)
-        pos, vel, low = self._relative(meas)
-        stance = []
-        for i in range(2):
-            sole_z = self.x[2] + low[i]
-            on_floor = sole_z < STANCE_HEIGHT
-            if on_floor and self.latched[i] is None:  # touched down: latch where it landed
-                self.latched[i] = self.x[:3] + pos[i] - np.array([0.0, 0.0, sole_z])
-            elif not on_floor:
-                self.latched[i] = None
-            stance.append(self.latched[i] is not None)
-        self.stance = (stance[0], stance[1])
-        for i in range(2):
-            if self.latched[i] is not None:
-                self._correct(self.latched[i] - pos[i], -vel[i])
+        pos, vel, low = self._relative(meas, np.arange(self.count))
+        sole_z = self.x[:, 2:3] + low  # (B, 2)
+        on_floor = sole_z < STANCE_HEIGHT
+        landed = on_floor & ~self.in_stance  # touched down: latch where it landed
+        points = self.x[:, None, :3] + pos
+        points[..., 2] -= sole_z
+        self.latched[landed] = points[landed]
+        self.in_stance = on_floor
+        for k in (0, 1):
+            rows = np.flatnonzero(on_floor[:, k])
+            if len(rows):
+                z = np.concatenate([self.latched[rows, k] - pos[rows, k], -vel[rows, k]], axis=1)
+                self._correct(rows, z)
 
-    def _correct(self, p_meas: np.ndarray, v_meas: np.ndarray) -> None:
-        """Kalman update with one stance foot's kinematics."""
+    def _correct(self, rows: np.ndarray, z: np.ndarray) -> None:
+        """Kalman update of robots `rows` with one stance foot's kinematics z = (p, v)."""
         c = self.config
         Rm = np.diag([c.position_noise**2] * 3 + [c.velocity_noise**2] * 3)
-        K = self.P @ np.linalg.inv(self.P + Rm)
-        self.x = self.x + K @ (np.concatenate([p_meas, v_meas]) - self.x)
-        self.P = (np.eye(6) - K) @ self.P
+        P = self.P[rows]
+        K = P @ np.linalg.inv(P + Rm)
+        self.x[rows] = self.x[rows] + np.einsum("bij,bj->bi", K, z - self.x[rows])
+        self.P[rows] = (np.eye(6) - K) @ P
 
     @property
     def position(self) -> np.ndarray:
-        return self.x[:3].copy()
+        """(count, 3) world pelvis positions."""
+        return self.x[:, :3].copy()
 
     @property
     def velocity(self) -> np.ndarray:
-        return self.x[3:].copy()
+        """(count, 3) world pelvis velocities."""
+        return self.x[:, 3:].copy()
+
+    @property
+    def stance(self) -> tuple[bool, bool]:
+        """The first robot's feet in stance."""
+        return (bool(self.in_stance[0, 0]), bool(self.in_stance[0, 1]))
 
 
 class EstimatedRobot(RobotStateAccess):
@@ -190,10 +217,10 @@ class EstimatedRobot(RobotStateAccess):
         """Write the estimate into `data` and run the kinematics the controllers read."""
         self.last_measurement = meas
         d, idx, est = self.data, self.index, self.estimator
-        d.qpos[:3] = est.x[:3]
+        d.qpos[:3] = est.x[0, :3]
         d.qpos[3:7] = quat_normalize(meas.quat)
         d.qpos[idx.qpos_adr] = meas.joint_pos
-        d.qvel[:3] = est.x[3:]
+        d.qvel[:3] = est.x[0, 3:]
         d.qvel[3:6] = meas.gyro
         d.qvel[idx.dof_adr] = meas.joint_vel
         mujoco.mj_kinematics(self.model, d)

@@ -35,6 +35,10 @@ def train_tracker(
                                            "checkpoint resumed, else 0.1). Changes the run "
                                            "resumed at -o: copy a checkpoint there first and "
                                            "give --samples beyond its count."),
+    state: str = typer.Option("privileged", help="What the policy reads: privileged (the "
+                              "simulator's truth) or estimated (IMU and leg kinematics, as on "
+                              "the robot). To fine-tune, copy a checkpoint to -o and give "
+                              "--samples beyond its count."),
 ) -> None:
     """Train the MotionTracker with PPO (background-friendly: checkpoints every 5 minutes)."""
     from control.motion.g1_moves import G1MovesSet
@@ -44,7 +48,7 @@ def train_tracker(
 
     policy = policy_to_train(out, symmetric=symmetric, arm_alpha_max=arm_alpha)
     cfg = TrainConfig(num_envs=envs, total_samples=int(samples), n_random_clips=random_clips,
-                      threads=threads, policy=policy)  # fmt: skip
+                      threads=threads, policy=policy, state=state)  # fmt: skip
     library = {entry.name: entry.motion for entry in load_library()}
     moves = G1MovesSet.locate(g1_moves)
     clip_set = training_clips(random_clips, moves, tuple(clips), library)

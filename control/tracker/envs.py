@@ -4,6 +4,11 @@ All envs step together: the inverse-dynamics baseline runs per env (nominal mode
 controller would), then one threaded `mujoco.rollout` call advances every env by one control
 period (4 substeps, per-env action latency and pushes inside the control array). Rewards and
 observations are vectorised numpy. Each env carries its own randomised MjModel copy.
+
+With `state="estimated"` the policy and the baseline read what a real G1 can know: the pelvis
+position and velocity and the stance feet from control.estimation.BaseEstimator (one filter per
+env, fed the IMU and joint encoders of the env's last substep), the truth only for the critic,
+the reward and the fall test.
 """
 
 from __future__ import annotations
@@ -16,8 +21,9 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from control.baseline import BaselineConfig, WholeBodyID
+from control.estimation import GRAVITY, BaseEstimator, RobotMeasurement
 from control.joints import ARM_JOINTS, LEG_JOINTS, NUM_JOINTS, WAIST_JOINTS, GainSet, gains
-from control.motion.rotations import quat_conj, quat_mul, quat_to_rotvec
+from control.motion.rotations import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
 from control.reference import FUTURE_OFFSETS, joint_derivatives
 from control.robot import (
     CONTROL_DECIMATION,
@@ -34,6 +40,7 @@ KEY_BODIES = ("pelvis", "torso_link", "left_elbow_link", "right_elbow_link",
               "left_wrist_yaw_link", "right_wrist_yaw_link",
               "left_ankle_roll_link", "right_ankle_roll_link")  # fmt: skip
 _TORSO_K = 1
+STATES = ("privileged", "estimated")
 _HANDS_ARMS_K = [2, 3, 4, 5]
 
 
@@ -208,7 +215,10 @@ class TrackingEnvs:
     def __init__(self, clips: list[Clip], num_envs: int = 256, seed: int = 0, nthread: int = 2,
                  randomization: Randomization | None = None, reward: RewardConfig | None = None,
                  episode_s: float = 10.0, gain_set: GainSet = GainSet.ANY2TRACK,
-                 model_pool: int = 32, alpha: np.ndarray | None = None):  # fmt: skip
+                 model_pool: int = 32, alpha: np.ndarray | None = None,
+                 state: str = "privileged"):  # fmt: skip
+        if state not in STATES:
+            raise ValueError(f"state must be one of {STATES}, not {state!r}")
         self.rng = np.random.default_rng(seed)
         self.B = num_envs
         self.rand = randomization if randomization is not None else Randomization()
@@ -256,6 +266,8 @@ class TrackingEnvs:
         self._adr_pos = self._sensor_adr(f"pos_{KEY_BODIES[0]}")
         self._adr_quat = self._sensor_adr("quat_torso")
         self._adr_touch = [self._sensor_adr(f"touch_{f}") for f in FOOT_BODIES]
+        self._base_acc = np.zeros((num_envs, 3))  # world, over the last substep
+        self.estimator = BaseEstimator(self.nominal, count=num_envs) if state == "estimated" else None
         self.reset(np.arange(num_envs))
 
     # ------------------------------------------------------------------ randomization
@@ -313,6 +325,8 @@ class TrackingEnvs:
                 s.push_start[i] = -1
             s.episode_return[i] = 0.0
             self._place(i)
+        if self.estimator is not None:
+            self.estimator.reset(self.measurement(), self.qpos()[envs, :2], rows=envs)
 
     def _place(self, i: int) -> None:
         """Robot at the reference pose of its frame, soles on the floor, at rest."""
@@ -341,6 +355,25 @@ class TrackingEnvs:
         nq = self.nominal.nq
         return self.state[:, 1 + nq : 1 + nq + self.nominal.nv]
 
+    def measurement(self) -> RobotMeasurement:
+        """Every env's IMU and encoders at its last substep, as control.sim.G1Sim reports them."""
+        qpos, qvel = self.qpos(), self.qvel()
+        quat = qpos[:, 3:7]
+        specific_force = self._base_acc - GRAVITY
+        return RobotMeasurement(quat, qvel[:, 3:6], quat_rotate(quat_conj(quat), specific_force),
+                                qpos[:, self.index.qpos_adr], qvel[:, self.index.dof_adr])  # fmt: skip
+
+    def known_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """qpos, qvel and the loaded feet (B, 2) as the controller knows them: the truth, or
+        with state="estimated" the estimated pelvis position, velocity and stance feet."""
+        qpos, qvel = self.qpos(), self.qvel()
+        if self.estimator is None:
+            return qpos, qvel, self._touch() > 1.0
+        qpos, qvel = qpos.copy(), qvel.copy()
+        qpos[:, :3] = self.estimator.x[:, :3]
+        qvel[:, :3] = self.estimator.x[:, 3:]
+        return qpos, qvel, self.estimator.in_stance.copy()
+
     def _sensor_adr(self, name: str) -> int:
         return int(self.nominal.sensor_adr[self.nominal.sensor(name).id])
 
@@ -360,14 +393,22 @@ class TrackingEnvs:
         end = bank.start[s.clip] + bank.length[s.clip] - 1
         return np.minimum(s.frame + offset, end)
 
-    def observe(self, noisy: bool = True) -> np.ndarray:
+    def observe(self, noisy: bool = True, privileged: bool = False) -> np.ndarray:
+        """The policy's observation of every env: of the state the controller knows (the
+        truth when `privileged`, for the critic), with observation noise when `noisy`."""
         bank, s = self.bank, self.s
         f = self._ref(0)
         qpos, qvel = self.qpos(), self.qvel()
+        torso_pos = self._body_pos()[:, _TORSO_K]
+        if not privileged and self.estimator is not None:
+            known_qpos, qvel, _ = self.known_state()
+            # The torso sits where the estimated pelvis puts it (joints and IMU are measured).
+            torso_pos = torso_pos + known_qpos[:, :3] - qpos[:, :3]
+            qpos = known_qpos
         inputs = ObsInputs(
             qpos=qpos, qvel=qvel,
             joint_pos=qpos[:, self.index.qpos_adr], joint_vel=qvel[:, self.index.dof_adr],
-            torso_pos=self._body_pos()[:, _TORSO_K], torso_quat=self._torso_quat(),
+            torso_pos=torso_pos, torso_quat=self._torso_quat(),
             ref_joint_pos=bank.joint_pos[f], ref_joint_vel=bank.joint_vel[f],
             ref_future=np.stack([bank.joint_pos[self._ref(o)] for o in FUTURE_OFFSETS], 1),
             ref_torso_pos=bank.body_pos[f, _TORSO_K] + s.root_offset,
@@ -382,9 +423,10 @@ class TrackingEnvs:
     def baseline_ctrl(self, frames: np.ndarray) -> np.ndarray:
         """The baseline's servo targets for every env at reference frames `frames`."""
         bank, s = self.bank, self.s
-        tau = self.id.torques_batch(self.qpos(), self.qvel(), bank.joint_acc[frames],
+        qpos, qvel, loaded = self.known_state()
+        tau = self.id.torques_batch(qpos, qvel, bank.joint_acc[frames],
                                     bank.root_pos[frames] + s.root_offset, bank.root_quat[frames],
-                                    self._touch() > 1.0)  # fmt: skip
+                                    loaded)  # fmt: skip
         return bank.joint_pos[frames] + (self.kd / self.kp) * bank.joint_vel[frames] + tau / self.kp
 
     def step(self, actions: np.ndarray):
@@ -405,6 +447,12 @@ class TrackingEnvs:
                              skip_checks=True)  # fmt: skip
         self.state = self._state_out[:, -1].copy()
         self.sensors = self._sens_out[:, -1].copy()
+        # The last substep's base acceleration, what the simulator's qacc holds after a step.
+        v0 = 1 + self.nominal.nq
+        self._base_acc = (self._state_out[:, -1, v0 : v0 + 3] - self._state_out[:, -2, v0 : v0 + 3]
+                          ) / self.nominal.opt.timestep  # fmt: skip
+        if self.estimator is not None:
+            self.estimator.update(self.measurement(), self.control_dt)
         s.frame = target_frames
         s.steps += 1
         reward, fell = self._reward(actions)

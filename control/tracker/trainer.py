@@ -95,6 +95,9 @@ class TrainConfig:
     action_std_cap: tuple[tuple[int, float], ...] = ((15_000_000, 0.35), (24_000_000, 0.1),
                                                      (27_000_000, 0.1), (36_000_000, 0.05))
     checkpoint_minutes: float = 5.0
+    # What the policy and the baseline read: the simulator's truth, or what a real G1 can know
+    # (control.estimation, the deployed default); the critic always reads the truth.
+    state: str = "privileged"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 
 
@@ -124,7 +127,8 @@ class Trainer:
             clips = clips if clips is not None else training_clips(config.n_random_clips)
             envs = TrackingEnvs(clips, num_envs=config.num_envs, seed=config.seed,
                                 nthread=config.threads, randomization=randomization,
-                                reward=RewardConfig(), alpha=config.policy.alpha())  # fmt: skip
+                                reward=RewardConfig(), alpha=config.policy.alpha(),
+                                state=config.state)  # fmt: skip
         self.envs = envs
         self.model = ActorCritic(config.policy)
         self.opt = torch.optim.Adam(self.model.parameters(), lr=config.lr)
@@ -199,7 +203,7 @@ class Trainer:
     def collect(self):
         cfg, envs, model = self.cfg, self.envs, self.model
         T, B = cfg.steps_per_iter, cfg.num_envs
-        obs_a = np.zeros((T, B, envs.observe(False).shape[1]), np.float32)
+        obs_a = np.zeros((T, B, envs.observe(noisy=False, privileged=True).shape[1]), np.float32)
         obs_c = np.zeros_like(obs_a)
         acts = np.zeros((T, B, cfg.policy.action_dim), np.float32)
         logp = np.zeros((T, B), np.float32)
@@ -207,7 +211,7 @@ class Trainer:
         rews = np.zeros((T, B), np.float32)
         dones = np.zeros((T, B), np.float32)
         stats = {"falls": 0, "episodes": 0, "returns": []}
-        clean = envs.observe(noisy=False)
+        clean = envs.observe(noisy=False, privileged=True)
         noisy = envs.observe(noisy=True)
         for t in range(T):
             with torch.no_grad():
@@ -220,7 +224,7 @@ class Trainer:
                 vals[t] = model.value(oc).numpy()
             obs_a[t], obs_c[t], acts[t] = noisy, clean, a.numpy()
             reward, done, timeout, info, ended = envs.step(a.numpy().astype(np.float64))
-            clean_next = envs.observe(noisy=False)
+            clean_next = envs.observe(noisy=False, privileged=True)
             if timeout.any():
                 # Bootstrap the value of a cut-off episode instead of treating it as a failure.
                 with torch.no_grad():
@@ -233,7 +237,7 @@ class Trainer:
             stats["episodes"] += len(ended)
             stats["returns"] += info["episode_return"][ended].tolist()
             envs.reset(ended)
-            clean = envs.observe(noisy=False)
+            clean = envs.observe(noisy=False, privileged=True)
             noisy = envs.observe(noisy=True)
         with torch.no_grad():
             vals[T] = model.value(torch.from_numpy(clean)).numpy()

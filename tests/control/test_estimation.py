@@ -78,3 +78,30 @@ def test_onnx_policy_equals_torch(tmp_path):
     assert result["max_abs_diff"] < 1e-5
     actor, reference = OnnxActor(tmp_path / "tracker.onnx"), NumpyActor(model)
     assert np.abs(actor(obs[0]) - reference(obs[0].astype(np.float64))).max() < 1e-5
+
+
+def test_one_filter_for_many_robots_equals_one_filter_each():
+    from control.estimation import BaseEstimator, RobotMeasurement
+
+    sim = G1Sim()
+    ctl = make_controller("baseline", sim, state="privileged")
+    motion = G1Motion.load(BUNDLED_MOTION)
+    reports = []
+    rollout(motion, sim, ctl, on_frame=lambda t, s, q: reports.append(s.measurement()))
+    a, b = reports[:40], reports[60:100]  # two robots, different moments
+    both = BaseEstimator(sim.model, count=2)
+    single = [BaseEstimator(sim.model), BaseEstimator(sim.model)]
+
+    def stack(pair):
+        return RobotMeasurement(*(np.stack([getattr(m, f) for m in pair]) for f in
+                                  ("quat", "gyro", "accel", "joint_pos", "joint_vel")))  # fmt: skip
+
+    both.reset(stack((a[0], b[0])), xy=[[0.0, 0.0], [1.0, 2.0]])
+    single[0].reset(a[0])
+    single[1].reset(b[0], xy=(1.0, 2.0))
+    for ma, mb in zip(a[1:], b[1:]):
+        both.update(stack((ma, mb)), 0.02)
+        single[0].update(ma, 0.02)
+        single[1].update(mb, 0.02)
+    assert np.allclose(both.x, np.concatenate([single[0].x, single[1].x]), atol=1e-12)
+    assert np.array_equal(both.in_stance, np.concatenate([s.in_stance for s in single]))

@@ -196,7 +196,7 @@ class ToyTracking:
     def target(self):
         return np.sin(self.t)
 
-    def observe(self, noisy=True):
+    def observe(self, noisy=True, privileged=False):
         return np.stack([self.x - self.target(), np.cos(self.t)], 1).astype(np.float32)
 
     def step(self, a):
@@ -531,3 +531,18 @@ def test_policy_only_pushes_the_policy_as_the_full_benchmark_does(monkeypatch):
     pushes.clear()
     _evaluate_clip((0, motion, None, 11, ("policy",), "estimated"))
     assert [p[0] for p in both] == ["policy", "baseline"] and pushes == both[:1]
+
+
+def test_estimated_envs_read_the_filter_and_the_critic_the_truth(clips):
+    envs = TrackingEnvs(clips, num_envs=3, seed=0, nthread=1, model_pool=1,
+                        randomization=Randomization.none(), state="estimated")  # fmt: skip
+    for _ in range(30):  # past the bounce of an episode's start at the clip's velocities
+        envs.step(np.zeros((3, 29)))
+    true_pelvis = envs.qpos()[:, :3]
+    assert np.abs(envs.estimator.position - true_pelvis).max() < 0.01
+    qpos, _, loaded = envs.known_state()
+    assert np.array_equal(qpos[:, :3], envs.estimator.position) and loaded.shape == (3, 2)
+    assert np.array_equal(envs.observe(noisy=False, privileged=True)[:, 3:],
+                          envs.observe(noisy=False)[:, 3:])  # only the anchor offset differs
+    assert not np.array_equal(envs.observe(noisy=False, privileged=True),
+                              envs.observe(noisy=False))  # fmt: skip
