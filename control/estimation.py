@@ -70,12 +70,13 @@ class BaseEstimator:
         self.count = count
         self.index = RobotIndex.of(model)
         self._kin = mujoco.MjData(model)  # pelvis at the origin, for the feet relative to it
-        self._soles = [self._sole_geoms(foot) for foot in self.index.feet]
+        soles = [self._sole_geoms(foot) for foot in self.index.feet]
+        self._sole_list = np.concatenate(soles)
+        self._sole_foot = np.repeat([0, 1], [len(g) for g in soles])
         self.x = np.zeros((count, 6))  # p, v (world)
         self.P = np.tile(np.eye(6), (count, 1, 1))
         self.latched = np.zeros((count, 2, 3))  # each stance foot's world point
         self.in_stance = np.ones((count, 2), bool)
-        self._jacp = np.zeros((3, model.nv))
 
     def _sole_geoms(self, body: int) -> np.ndarray:
         m = self.model
@@ -87,26 +88,26 @@ class BaseEstimator:
         axes), that point's velocity from the joints and the base rotation, and its lowest
         sole's height above the pelvis."""
         d, idx, m = self._kin, self.index, self.model
-        quat, gyro = _rows(meas.quat), _rows(meas.gyro)
+        quat, gyro = quat_normalize(_rows(meas.quat)), _rows(meas.gyro)
         q, dq = _rows(meas.joint_pos), _rows(meas.joint_vel)
-        pos, vel = np.zeros((len(rows), 2, 3)), np.zeros((len(rows), 2, 3))
-        low = np.zeros((len(rows), 2))
+        n = len(rows)
+        pos, jac = np.zeros((n, 2, 3)), np.zeros((n, 2, 3, m.nv))
+        qvel, soles_z = np.zeros((n, m.nv)), np.zeros((n, len(self._sole_list)))
+        qvel[:, 3:6] = gyro[rows]
+        qvel[:, idx.dof_adr] = dq[rows]
         d.qpos[:3] = 0.0
-        d.qvel[:] = 0.0
-        for n, r in enumerate(rows):
-            d.qpos[3:7] = quat_normalize(quat[r])
+        for i, r in enumerate(rows):  # MuJoCo's kinematics per robot; the algebra batched after
+            d.qpos[3:7] = quat[r]
             d.qpos[idx.qpos_adr] = q[r]
-            d.qvel[3:6] = gyro[r]
-            d.qvel[idx.dof_adr] = dq[r]
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
-            for k, (foot, soles) in enumerate(zip(idx.feet, self._soles)):
-                point = d.xpos[foot]
-                mujoco.mj_jac(m, d, self._jacp, None, point, foot)
-                pos[n, k] = point
-                vel[n, k] = self._jacp @ d.qvel
-                low[n, k] = d.geom_xpos[soles, 2].min() - _SOLE_RADIUS
-        return pos, vel, low
+            for k, foot in enumerate(idx.feet):
+                mujoco.mj_jac(m, d, jac[i, k], None, d.xpos[foot], foot)
+            pos[i] = d.xpos[list(idx.feet)]
+            soles_z[i] = d.geom_xpos[self._sole_list, 2]
+        vel = np.einsum("bkij,bj->bki", jac, qvel)
+        low = np.stack([soles_z[:, self._sole_foot == k].min(axis=1) for k in (0, 1)], axis=1)
+        return pos, vel, low - _SOLE_RADIUS
 
     def reset(self, meas: RobotMeasurement, xy=(0.0, 0.0), rows=None) -> None:
         """Start robots `rows` (default all) standing: the lowest sole on the floor, the pelvis
