@@ -16,7 +16,8 @@ from control.command import MotorTargets
 from control.joints import NUM_JOINTS, gains, home_pose
 from control.motion.rotations import quat_rotate
 from control.robot import (
-    CONTROL_DECIMATION,
+    CONTROL_DT,
+    PHYSICS_DT,
     RobotConfig,
     RobotIndex,
     RobotStateAccess,
@@ -43,6 +44,9 @@ class SimConfig:
     robot: RobotConfig = field(default_factory=RobotConfig)
     fall_height: float = FALL_HEIGHT
     fall_tilt_deg: float = FALL_TILT_DEG
+    # The physics step of a model the sim loads itself (the control period stays 20 ms): the
+    # robot sim's 2 ms, for an in-process twin of it.
+    physics_dt: float = PHYSICS_DT
 
 
 @dataclass(frozen=True)
@@ -57,10 +61,13 @@ class G1Sim(RobotStateAccess):
 
     def __init__(self, config: SimConfig = SimConfig(), model: mujoco.MjModel | None = None):
         self.config = config
-        self.model = model if model is not None else load_model(config.robot)
+        if model is None:
+            model = load_model(config.robot)
+            model.opt.timestep = config.physics_dt
+        self.model = model
         self.data = mujoco.MjData(self.model)
         self.index = RobotIndex.of(self.model)
-        self.decimation = CONTROL_DECIMATION
+        self.decimation = max(1, round(CONTROL_DT / self.model.opt.timestep))
         self.control_dt = self.model.opt.timestep * self.decimation
         self._unstable = False
         self._fell = False

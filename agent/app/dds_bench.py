@@ -6,7 +6,10 @@
    the sim over DDS (control.unitree.bridge), recording each frame's reference and the joint
    positions the robot reported.
 3. The same reference is replayed in the in-process sim with the same controller (estimated
-   state): `rmse_vs_inprocess` is the joint RMSE between the two executions.
+   state) and the robot sim's physics step (2 ms): `rmse_vs_inprocess` is the joint RMSE
+   between the two executions, what going through DDS in real time changes.
+   `rmse_vs_inprocess_5ms` replays it at the in-process default step (5 ms): that adds the
+   difference of the physics step itself.
 4. The robot sim is killed (SIGKILL) while the controller holds the robot at rest:
    `watchdog_ms` is the time until the controller's watchdog damped (both clocks are the
    system's monotonic clock).
@@ -31,7 +34,9 @@ import numpy as np
 
 from agent.app.dialogue import load_dialogue
 from agent.app.session import Session, SessionConfig
+from control.robot import PHYSICS_DT
 from control.unitree.bridge import RobotFault
+from control.unitree.robot_sim import RobotSimConfig
 
 STARTUP_S = 20.0
 
@@ -55,19 +60,20 @@ def _read_stats(path: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def _inprocess_rmse(trace: list, config: SessionConfig) -> float | None:
-    """Replay the DDS run's reference in the in-process sim; joint RMSE between the runs."""
+def _inprocess_rmse(trace: list, config: SessionConfig, physics_dt: float) -> float | None:
+    """Replay the DDS run's reference in the in-process sim at `physics_dt`; joint RMSE
+    between the runs."""
     from control.controllers import make_controller
     from control.motion import G1Motion
     from control.rollout import rollout
-    from control.sim import G1Sim
+    from control.sim import G1Sim, SimConfig
 
     if len(trace) < 3:
         return None
     ref = np.stack([r for r, _ in trace])
     dds_q = np.stack([q for _, q in trace])
     motion = G1Motion(root_pos=ref[:, :3], root_quat=ref[:, 3:7], joint_pos=ref[:, 7:], fps=50.0)
-    sim = G1Sim()
+    sim = G1Sim(SimConfig(physics_dt=physics_dt))
     result = rollout(motion, sim, make_controller(config.controller, sim), stop_on_fall=False)
     n = min(len(result.sim_joint_pos), len(dds_q) - 1)
     diff = result.sim_joint_pos[:n] - dds_q[1 : n + 1]  # rollout's step k is the trace's k + 1
@@ -133,7 +139,8 @@ def run_dds_bench(interface: str = "lo", domain: int = 7,
             if sim.poll() is None:
                 sim.kill()
     report("replaying the same reference in the in-process sim")
-    rmse = _inprocess_rmse(session.trace, config)
+    rmse = _inprocess_rmse(session.trace, config, RobotSimConfig().physics_dt)
+    rmse_5ms = _inprocess_rmse(session.trace, config, PHYSICS_DT)
     return {
         **{k: round(v, 1) for k, v in rates.items()},
         "latency_ms_p50": sim_stats["latency_ms_p50"],
@@ -141,6 +148,7 @@ def run_dds_bench(interface: str = "lo", domain: int = 7,
         "crc_errors": crc,
         "falls": sim_stats["falls"] + (1 if faults else 0),
         "rmse_vs_inprocess": round(rmse, 5) if rmse is not None else None,
+        "rmse_vs_inprocess_5ms": round(rmse_5ms, 5) if rmse_5ms is not None else None,
         "watchdog_ms": round(watchdog, 1) if watchdog is not None else None,
         "turns": len(session.turns),
         "frames": len(session.trace),
