@@ -92,6 +92,7 @@ class G1Sim(RobotStateAccess):
         self.data.qpos[2] += self.floor_clearance_offset()
         self.data.ctrl[self.index.actuator_ids] = q
         mujoco.mj_forward(self.model, self.data)
+        self._base_acc = np.zeros(3)  # placed at rest
         self._unstable = False
         self._fell = False
 
@@ -118,7 +119,11 @@ class G1Sim(RobotStateAccess):
         for k in range(self.decimation):
             if k == self.latency_substeps:  # actuation delay: the new targets arrive late
                 self.data.ctrl[self.index.actuator_ids] = ctrl
+            before = self.data.qvel[:3].copy()
             mujoco.mj_step(self.model, self.data)
+        # The acceleration that moved the base over the last substep, what an accelerometer
+        # feels (qacc is the implicit integrator's explicit estimate, not that).
+        self._base_acc = (self.data.qvel[:3] - before) / self.model.opt.timestep
         # MuJoCo resets the state itself on NaN/huge values and counts a warning: watch both.
         qvel_max = np.abs(self.data.qvel).max()  # NaN propagates, so this also catches NaN
         if self._bad_state_warnings() > warnings_before or not qvel_max <= 1e3 or not (
@@ -175,7 +180,7 @@ class G1Sim(RobotStateAccess):
     def measurement(self) -> RobotMeasurement:
         """What the real robot would report now: IMU in the pelvis and joint encoders."""
         quat = self.root_quat
-        specific_force = self.data.qacc[:3] - GRAVITY  # world frame; +9.81 z standing still
+        specific_force = self._base_acc - GRAVITY  # world frame; +9.81 z standing still
         conj = quat * np.array([1.0, -1.0, -1.0, -1.0])
         return RobotMeasurement(quat, self.root_ang_vel_local, quat_rotate(conj, specific_force),
                                 self.joint_pos, self.joint_vel)  # fmt: skip

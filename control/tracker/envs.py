@@ -39,7 +39,7 @@ from control.tracker.policy import ObsInputs, action_scale, observe
 KEY_BODIES = ("pelvis", "torso_link", "left_elbow_link", "right_elbow_link",
               "left_wrist_yaw_link", "right_wrist_yaw_link",
               "left_ankle_roll_link", "right_ankle_roll_link")  # fmt: skip
-_TORSO_K = 1
+_PELVIS_K, _TORSO_K = 0, 1
 STATES = ("privileged", "estimated")
 _HANDS_ARMS_K = [2, 3, 4, 5]
 
@@ -173,12 +173,12 @@ def training_model(config: RobotConfig = RobotConfig()) -> mujoco.MjModel:
         s = spec.add_sensor()
         s.name = f"pos_{b}"
         s.type = mujoco.mjtSensor.mjSENS_FRAMEPOS
-        s.objtype = mujoco.mjtObj.mjOBJ_BODY
+        s.objtype = mujoco.mjtObj.mjOBJ_XBODY  # the body's frame (BODY is its inertial frame)
         s.objname = b
     s = spec.add_sensor()
     s.name = "quat_torso"
     s.type = mujoco.mjtSensor.mjSENS_FRAMEQUAT
-    s.objtype = mujoco.mjtObj.mjOBJ_BODY
+    s.objtype = mujoco.mjtObj.mjOBJ_XBODY
     s.objname = "torso_link"
     for foot in FOOT_BODIES:
         site = spec.body(foot).add_site()
@@ -399,12 +399,13 @@ class TrackingEnvs:
         bank, s = self.bank, self.s
         f = self._ref(0)
         qpos, qvel = self.qpos(), self.qvel()
-        torso_pos = self._body_pos()[:, _TORSO_K]
+        body = self._body_pos()
+        torso_pos = body[:, _TORSO_K]
         if not privileged and self.estimator is not None:
-            known_qpos, qvel, _ = self.known_state()
-            # The torso sits where the estimated pelvis puts it (joints and IMU are measured).
-            torso_pos = torso_pos + known_qpos[:, :3] - qpos[:, :3]
-            qpos = known_qpos
+            qpos, qvel, _ = self.known_state()
+            # The torso sits where the estimated pelvis puts it (joints and IMU are measured);
+            # both sensors are of the same instant.
+            torso_pos = torso_pos - body[:, _PELVIS_K] + qpos[:, :3]
         inputs = ObsInputs(
             qpos=qpos, qvel=qvel,
             joint_pos=qpos[:, self.index.qpos_adr], joint_vel=qvel[:, self.index.dof_adr],
@@ -447,7 +448,7 @@ class TrackingEnvs:
                              skip_checks=True)  # fmt: skip
         self.state = self._state_out[:, -1].copy()
         self.sensors = self._sens_out[:, -1].copy()
-        # The last substep's base acceleration, what the simulator's qacc holds after a step.
+        # The last substep's base acceleration, as control.sim.G1Sim.measurement reports it.
         v0 = 1 + self.nominal.nq
         self._base_acc = (self._state_out[:, -1, v0 : v0 + 3] - self._state_out[:, -2, v0 : v0 + 3]
                           ) / self.nominal.opt.timestep  # fmt: skip

@@ -546,3 +546,12 @@ def test_estimated_envs_read_the_filter_and_the_critic_the_truth(clips):
                           envs.observe(noisy=False)[:, 3:])  # only the anchor offset differs
     assert not np.array_equal(envs.observe(noisy=False, privileged=True),
                               envs.observe(noisy=False))  # fmt: skip
+
+
+def test_a_robot_placed_on_its_reference_observes_no_anchor_offset(clips):
+    # The anchor is the torso's frame, as the deployed controller computes it (not its centre
+    # of mass, which sits 0.185 m above it).
+    envs = TrackingEnvs(clips, num_envs=2, seed=0, nthread=1, model_pool=1,
+                        randomization=Randomization.none())  # fmt: skip
+    obs = envs.observe(noisy=False)
+    assert np.abs(obs[:, :6]).max() < 1e-6
