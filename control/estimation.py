@@ -76,7 +76,7 @@ class BaseEstimator:
         self.x = np.zeros((count, 6))  # p, v (world)
         self.P = np.tile(np.eye(6), (count, 1, 1))
         self.latched = np.zeros((count, 2, 3))  # each stance foot's world point
-        self.in_stance = np.ones((count, 2), bool)
+        self.in_stance = np.zeros((count, 2), bool)  # reset() stands the robots
 
     def _sole_geoms(self, body: int) -> np.ndarray:
         m = self.model

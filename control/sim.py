@@ -1,4 +1,5 @@
-"""Headless G1 simulation: 50 Hz control steps of 4 physics substeps, falls and instability.
+"""Headless G1 simulation: 50 Hz control steps of 5 ms physics substeps (`SimConfig.physics_dt`),
+falls and instability.
 
 `G1Sim.step(ctrl)` takes the 29 actuator targets (rad, G1_JOINTS order) that the position
 servos of control.robot track; controllers (control.baseline, control.tracker.policy) compute them.
@@ -67,7 +68,11 @@ class G1Sim(RobotStateAccess):
         self.model = model
         self.data = mujoco.MjData(self.model)
         self.index = RobotIndex.of(self.model)
-        self.decimation = max(1, round(CONTROL_DT / self.model.opt.timestep))
+        dt = self.model.opt.timestep
+        self.decimation = round(CONTROL_DT / dt)
+        if self.decimation < 1 or abs(self.decimation * dt - CONTROL_DT) > 1e-9:
+            raise ValueError(f"a physics step of {self.model.opt.timestep} s does not divide "
+                             f"the {CONTROL_DT} s control period")  # fmt: skip
         self.control_dt = self.model.opt.timestep * self.decimation
         self._unstable = False
         self._fell = False

@@ -267,7 +267,9 @@ class TrackingEnvs:
         self._adr_quat = self._sensor_adr("quat_torso")
         self._adr_touch = [self._sensor_adr(f"touch_{f}") for f in FOOT_BODIES]
         self._base_acc = np.zeros((num_envs, 3))  # world, over the last substep
-        self.estimator = BaseEstimator(self.nominal, count=num_envs) if state == "estimated" else None
+        self.estimator = None
+        if state == "estimated":
+            self.estimator = BaseEstimator(self.nominal, count=num_envs)
         self.reset(np.arange(num_envs))
 
     # ------------------------------------------------------------------ randomization
@@ -360,8 +362,9 @@ class TrackingEnvs:
         qpos, qvel = self.qpos(), self.qvel()
         quat = qpos[:, 3:7]
         specific_force = self._base_acc - GRAVITY
-        return RobotMeasurement(quat, qvel[:, 3:6], quat_rotate(quat_conj(quat), specific_force),
-                                qpos[:, self.index.qpos_adr], qvel[:, self.index.dof_adr])  # fmt: skip
+        accel = quat_rotate(quat_conj(quat), specific_force)
+        return RobotMeasurement(quat, qvel[:, 3:6], accel, qpos[:, self.index.qpos_adr],
+                                qvel[:, self.index.dof_adr])  # fmt: skip
 
     def known_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """qpos, qvel and the loaded feet (B, 2) as the controller knows them: the truth, or

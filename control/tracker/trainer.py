@@ -95,8 +95,9 @@ class TrainConfig:
     action_std_cap: tuple[tuple[int, float], ...] = ((15_000_000, 0.35), (24_000_000, 0.1),
                                                      (27_000_000, 0.1), (36_000_000, 0.05))
     checkpoint_minutes: float = 5.0
-    # What the policy and the baseline read: the simulator's truth, or what a real G1 can know
-    # (control.estimation, the deployed default); the critic always reads the truth.
+    # What the policy and the baseline read: "privileged", the simulator's truth, or
+    # "estimated", what a real G1 can know (control.estimation; deployed controllers read
+    # that). The critic always reads the truth.
     state: str = "privileged"
     policy: PolicyConfig = field(default_factory=PolicyConfig)
 

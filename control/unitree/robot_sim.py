@@ -99,7 +99,7 @@ class RobotSim:
         self.config = config
         model = load_model(config.robot)
         model.opt.timestep = config.physics_dt
-        self.sim = G1Sim(SimConfig(robot=config.robot), model=model)
+        self.sim = G1Sim(SimConfig(robot=config.robot, physics_dt=config.physics_dt), model=model)
         self.sim.decimation = 1
         self.index: RobotIndex = self.sim.index
         g = gains(config.robot.gain_set)

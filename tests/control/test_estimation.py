@@ -80,6 +80,7 @@ def test_onnx_policy_equals_torch(tmp_path):
     assert np.abs(actor(obs[0]) - reference(obs[0].astype(np.float64))).max() < 1e-5
 
 
+@pytest.mark.slow
 def test_one_filter_for_many_robots_equals_one_filter_each():
     from control.estimation import BaseEstimator, RobotMeasurement
 
