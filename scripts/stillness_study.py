@@ -13,11 +13,15 @@ and the arm joints' RMSE against the recording where that means something:
   of the pose where the hold began (what a stillness token would give a perfect generator).
 
     python scripts/stillness_study.py CORPUS [--split test]
+    python scripts/stillness_study.py CORPUS --tokenizers A.safetensors B.safetensors
+
+With --tokenizers, only the recording and each tokenizer's floor (6 and 12 levels) are printed.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
@@ -96,6 +100,15 @@ class Study:
                                          start_pos=m.root_pos[0],
                                          start_quat=m.root_quat[0]).joint_pos  # fmt: skip
 
+    def floor(self, tok, prefix: str = "") -> None:
+        """The recording encoded and decoded by `tok` at 6 and 12 levels."""
+        for levels in (6, 12):
+            self.report(f"{prefix}tokenized, {levels} levels",
+                        [tok.decode(tok.encode(t.motion), levels=levels, frames=t.motion.num_frames,
+                                    start_pos=t.motion.root_pos[0],
+                                    start_quat=t.motion.root_quat[0]).joint_pos
+                         for t in self.takes], rmse=True)  # fmt: skip
+
     def generated(self, temperature: float) -> list[np.ndarray]:
         out = []
         for k, take in enumerate(self.takes):
@@ -109,17 +122,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("corpus")
     parser.add_argument("--split", default="test")
+    parser.add_argument("--tokenizers", nargs="*", default=None,
+                        help="tokenizer checkpoints whose floor to compare (only that)")
     args = parser.parse_args()
     study = Study(Corpus(args.corpus), args.split)
-    tok = study.gen.tokenizer
     recorded = [t.motion.joint_pos for t in study.takes]
     study.report("recording", recorded)
-    for levels in (6, 12):
-        study.report(f"tokenized, {levels} levels",
-                     [tok.decode(tok.encode(t.motion), levels=levels, frames=t.motion.num_frames,
-                                 start_pos=t.motion.root_pos[0],
-                                 start_quat=t.motion.root_quat[0]).joint_pos
-                      for t in study.takes], rmse=True)  # fmt: skip
+    if args.tokenizers:
+        from gesture.models.rvq import MotionTokenizer
+
+        for path in args.tokenizers:
+            study.floor(MotionTokenizer.load(path)[0], f"{Path(path).parent.name}: ")
+        return
+    tok = study.gen.tokenizer
+    study.floor(tok)
     generated = {}
     for temperature in (0.9, 0.6, 0.3, 0.0):
         generated[temperature] = study.generated(temperature)

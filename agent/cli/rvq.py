@@ -80,6 +80,9 @@ def train_rvq_cmd(
     pose_jitter: float = typer.Option(0.05, help="Std (rad) of a random constant offset added "
                                       "to the joints of each training window."),
     seed: int = typer.Option(0, help="Seeds the weights and the window draws."),
+    w_vel: float = typer.Option(2.0, "--w-vel", help="Weight of the velocity loss."),
+    vel_beta: float = typer.Option(0.05, "--vel-beta", help="Smooth-L1 beta of the velocity "
+                                   "loss (small: an L1 term that keeps stillness still)."),
 ) -> None:
     """Train the RVQ-VAE (resumable; checkpoint, log and loss plot next to OUT)."""
     import torch
@@ -99,6 +102,8 @@ def train_rvq_cmd(
         raise UserError(f"--speeds must be > 0, got {speeds!r}")
     if pose_jitter < 0:
         raise UserError(f"--pose-jitter must be >= 0, got {pose_jitter}")
+    if vel_beta <= 0 or w_vel < 0:
+        raise UserError(f"--vel-beta must be > 0 and --w-vel >= 0, got {vel_beta}, {w_vel}")
     torch.set_num_threads(threads)
     real, scripted, sources = [], [], []
     if data is not None:
@@ -119,7 +124,7 @@ def train_rvq_cmd(
     if not real and not scripted:
         raise UserError("no training motion: pass --data, --motions or --g1-moves")
     cfg = RVQTrainConfig(steps=steps, batch=batch, mirror=mirror, speeds=speed_list,
-                         pose_jitter=pose_jitter, seed=seed)
+                         pose_jitter=pose_jitter, seed=seed, w_vel=w_vel, vel_beta=vel_beta)
     # Windows never come from clips shorter than one, so they must not count in the shares.
     real = [m for m in real if m.num_frames >= cfg.window]
     scripted = [m for m in scripted if m.num_frames >= cfg.window]

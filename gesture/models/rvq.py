@@ -406,13 +406,18 @@ class MotionTokenizer(nn.Module):
         return model, meta
 
 
-def reconstruction_losses(x: torch.Tensor, y: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Position, velocity and acceleration terms between target x and output y (B, D, T)."""
+def reconstruction_losses(x: torch.Tensor, y: torch.Tensor,
+                          vel_beta: float = 0.05) -> dict[str, torch.Tensor]:  # fmt: skip
+    """Position, velocity and acceleration terms between target x and output y (B, D, T).
+
+    `vel_beta`: where the velocity term turns from quadratic to linear (normalized units per
+    frame). At 0.05 a still recording's decoded wobble (about 0.01 a frame) costs almost
+    nothing; a small beta makes it an L1 term that rewards decoding stillness as stillness."""
     vx, vy = x[..., 1:] - x[..., :-1], y[..., 1:] - y[..., :-1]
     ax, ay = vx[..., 1:] - vx[..., :-1], vy[..., 1:] - vy[..., :-1]
     return {
         "recon": F.smooth_l1_loss(y, x, beta=0.05),
-        "vel": F.smooth_l1_loss(vy, vx, beta=0.05),
+        "vel": F.smooth_l1_loss(vy, vx, beta=vel_beta),
         "acc": F.smooth_l1_loss(ay, ax, beta=0.05),
     }
 

@@ -43,6 +43,7 @@ class RVQTrainConfig:
     lr: float = 1e-3
     w_vel: float = 2.0
     w_acc: float = 1.0
+    vel_beta: float = 0.05  # gesture.models.rvq.reconstruction_losses
     seed: int = 0
     checkpoint_minutes: float = 5.0
     mirror: bool = True  # half the windows left-right mirrored
@@ -194,7 +195,7 @@ def train_rvq(motions: list[G1Motion], out: Path, cfg: RVQTrainConfig = RVQTrain
             rec = {"step": step + 1, "lr": lr}
             for p in PARTS:
                 y, codes, commit = model.parts[p](batch[p])
-                terms = reconstruction_losses(batch[p], y)
+                terms = reconstruction_losses(batch[p], y, cfg.vel_beta)
                 part_loss = (terms["recon"] + cfg.w_vel * terms["vel"] + cfg.w_acc * terms["acc"]
                              + model.cfg.commitment * commit)  # fmt: skip
                 loss = loss + part_loss
