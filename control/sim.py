@@ -29,6 +29,7 @@ from control.robot import (
 FALL_HEIGHT = 0.55  # m, pelvis below this is a fall
 FALL_TILT_DEG = 45.0  # torso tilt from vertical beyond this is a fall
 _SOLE_RADIUS = 0.005  # the menagerie's foot spheres
+_CONJUGATE = np.array([1.0, -1.0, -1.0, -1.0])
 _BAD_STATE_WARNINGS = np.array([
     mujoco.mjtWarning.mjWARN_BADQPOS,
     mujoco.mjtWarning.mjWARN_BADQVEL,
@@ -186,9 +187,10 @@ class G1Sim(RobotStateAccess):
         """What the real robot would report now: IMU in the pelvis and joint encoders."""
         quat = self.root_quat
         specific_force = self._base_acc - GRAVITY  # world frame; +9.81 z standing still
-        conj = quat * np.array([1.0, -1.0, -1.0, -1.0])
-        return RobotMeasurement(quat, self.root_ang_vel_local, quat_rotate(conj, specific_force),
-                                self.joint_pos, self.joint_vel)  # fmt: skip
+        accel = np.empty(3)
+        mujoco.mju_rotVecQuat(accel, specific_force, quat * _CONJUGATE)  # into the pelvis frame
+        return RobotMeasurement(quat, self.root_ang_vel_local, accel, self.joint_pos,
+                                self.joint_vel)  # fmt: skip
 
     def feet_loaded(self) -> tuple[bool, bool]:
         """Which feet touch something (the floor) now: the simulator's contacts."""

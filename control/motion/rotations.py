@@ -194,3 +194,14 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
         ],
         axis=-2,
     )
+
+
+def quat_to_rpy(q) -> np.ndarray:
+    """One wxyz quaternion -> (roll, pitch, yaw) of R = Rz(yaw) Ry(pitch) Rx(roll), in scalar
+    arithmetic (a 500 Hz loop's cost; the same as matrix_to_euler(quat_to_matrix(q), "ZYX")
+    reversed)."""
+    w, x, y, z = (float(v) for v in q)
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])

@@ -35,7 +35,7 @@ import numpy as np
 from control.baseline import BaselineController
 from control.errors import UserError
 from control.joints import NUM_JOINTS, gains, home_pose
-from control.motion.rotations import matrix_to_euler, quat_to_matrix
+from control.motion.rotations import quat_to_rpy
 from control.reference import ReferenceFrame
 from control.robot import RobotConfig, RobotIndex, load_model
 from control.safety import SafetyConfig
@@ -189,7 +189,7 @@ class RobotSim:
         imu["quaternion"] = meas.quat
         imu["gyroscope"] = meas.gyro
         imu["accelerometer"] = meas.accel
-        imu["rpy"] = matrix_to_euler(quat_to_matrix(meas.quat), "ZYX")[::-1]  # R = Rz Ry Rx
+        imu["rpy"] = quat_to_rpy(meas.quat)
         ms = s["motor_state"]
         ms["q"][:NUM_JOINTS] = meas.joint_pos
         ms["dq"][:NUM_JOINTS] = meas.joint_vel

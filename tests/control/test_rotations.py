@@ -89,3 +89,13 @@ def test_axis_rotation_matches_scipy():
     for axis, name in enumerate("xyz"):
         np.testing.assert_allclose(rot.axis_rotation(axis, angle),
                                    Rotation.from_euler(name, angle[:, None]).as_matrix(), atol=1e-12)
+
+
+def test_scalar_rpy_equals_the_matrix_path():
+    from control.motion.rotations import matrix_to_euler, quat_normalize, quat_to_matrix, quat_to_rpy
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q = quat_normalize(rng.normal(size=4))
+        expected = matrix_to_euler(quat_to_matrix(q), "ZYX")[::-1]
+        assert np.allclose(np.exp(1j * quat_to_rpy(q)), np.exp(1j * expected), atol=1e-12)
