@@ -21,7 +21,6 @@ are the robot sim's; `cmd_hz` and `crc_errors` count what each side received and
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -42,24 +41,10 @@ from control.unitree.robot_sim import RobotSimConfig
 STARTUP_S = 20.0
 
 
-SIM_NICE = -10  # the robot's computer is its own: ahead of the controller's (nice 5 and 19)
-
-
-def _raise_priority() -> None:
-    """In the robot sim's process before it starts: ahead of the controller where allowed
-    (CAP_SYS_NICE); at normal priority otherwise. (Real-time scheduling starved the
-    controller's 50 Hz step on two cores.)"""
-    try:
-        os.nice(SIM_NICE)
-    except OSError:
-        pass
-
-
 def _start_sim(interface: str, domain: int, stats: Path) -> subprocess.Popen:
     cmd = [sys.executable, "-c", "from agent.cli.main import main; main()", "robot", "sim",
            "--interface", interface, "--domain", str(domain), "--stats", str(stats)]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            preexec_fn=_raise_priority)  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     t0 = time.perf_counter()
     while not stats.is_file():
         if proc.poll() is not None:
@@ -122,7 +107,6 @@ def run_dds_bench(interface: str = "lo", domain: int = 7,
         stats_path = Path(tmp) / "sim.json"
         report(f"starting the robot sim on {interface} domain {domain}")
         sim = _start_sim(interface, domain, stats_path)
-        sim_nice = os.getpriority(os.PRIO_PROCESS, sim.pid)
         try:
             session = Session(config, Path(tmp) / "dds.rrd", report=report)
             session.trace = []
@@ -172,7 +156,6 @@ def run_dds_bench(interface: str = "lo", domain: int = 7,
         "overruns": sim_stats["overruns"],
         "sim_max_gap_ms": sim_stats["max_gap_ms"],
         "command_loop_realtime": bool(realtime),
-        "robot_sim_nice": sim_nice,
         "late_control_steps": late,  # 50 Hz steps that began over a period late
         "kept_steps": kept,  # periods the keeper stood the robot (the session not stepping)
         "fault": faults,

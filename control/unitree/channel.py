@@ -110,6 +110,7 @@ class RawReader:
         return [data for data, info in ret if info.valid_data]
 
 
+READER_DEPTH = 4
 _DOMAINS: dict[int, tuple[str, object]] = {}  # Cyclone configures a domain once per process
 
 
@@ -154,7 +155,9 @@ class Channel:
             LOWSTATE_TOPIC: Topic(self.participant, LOWSTATE_TOPIC, LowState_),
             LOWCMD_TOPIC: Topic(self.participant, LOWCMD_TOPIC, LowCmd_),
         }
-        self._reader_qos = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(1))
+        # A few samples deep: a burst (a late publisher catching up) reaches the reader whole,
+        # and every LowState gets its LowCmd; readers act on the newest.
+        self._reader_qos = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(READER_DEPTH))
         self._writer_qos = Qos(Policy.Reliability.Reliable(0), Policy.History.KeepLast(1))
         self._DataReader, self._DataWriter = DataReader, DataWriter
 

@@ -200,13 +200,16 @@ class CommandLoop:
         end_at = None
         while True:
             self.reader.wait(0.005)
-            fresh = self._take()
+            states = self._take()
+            fresh = states[-1] if states else None
             now = time.perf_counter()
             if fresh is not None:
                 self.state_t = now
             self._watch(now, fresh)
-            if fresh is not None or self.link.fault is not None:
-                self._send(fresh)
+            # One LowCmd answers each LowState, also when two arrive together (a robot sim
+            # catching up after a late step), as the robot's drivers expect one per period.
+            for state in states or ([None] if self.link.fault is not None else []):
+                self._send(state)
             if int(b["stop"]) and end_at is None:
                 self.link.trip("stopped")
                 end_at = now + 0.1  # damping sent for 0.1 s, then done
@@ -226,8 +229,9 @@ class CommandLoop:
                 return
             time.sleep(0.002)
 
-    def _take(self) -> np.ndarray | None:
-        fresh = None
+    def _take(self) -> list[np.ndarray]:
+        """The valid LowStates waiting, oldest first; the newest goes to the controller."""
+        fresh = []
         for data in self.reader.take():
             try:
                 rec, ok = decode_lowstate(data)
@@ -238,10 +242,10 @@ class CommandLoop:
                 self.bad_run += 1
                 continue
             self.bad_run = 0
-            fresh = rec
-        if fresh is not None:
-            self.link.put_state(fresh.tobytes())
-            self.link.block["states"] += 1
+            fresh.append(rec)
+        if fresh:
+            self.link.put_state(fresh[-1].tobytes())
+            self.link.block["states"] += len(fresh)
         return fresh
 
     def _watch(self, now: float, fresh: np.ndarray | None) -> None:
