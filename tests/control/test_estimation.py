@@ -106,3 +106,29 @@ def test_one_filter_for_many_robots_equals_one_filter_each():
         single[1].update(mb, 0.02)
     assert np.allclose(both.x, np.concatenate([single[0].x, single[1].x]), atol=1e-12)
     assert np.array_equal(both.in_stance, np.concatenate([s.in_stance for s in single]))
+
+
+def test_batched_filter_latches_per_robot_and_resets_only_the_rows_asked():
+    from control.estimation import BaseEstimator, RobotMeasurement
+    from control.joints import JOINT_INDEX
+
+    sim = G1Sim()
+    standing = sim.measurement()
+    lifted_q = standing.joint_pos.copy()
+    lifted_q[JOINT_INDEX["left_hip_pitch"]] -= 0.6  # the left foot swings forward and up
+    lifted_q[JOINT_INDEX["left_knee"]] += 1.0
+
+    def rows(*qs):
+        n = len(qs)
+        return RobotMeasurement(np.tile(standing.quat, (n, 1)), np.zeros((n, 3)),
+                                np.tile([0.0, 0.0, 9.81], (n, 1)), np.stack(qs),
+                                np.zeros((n, 29)))  # fmt: skip
+
+    est = BaseEstimator(sim.model, count=2)
+    est.reset(rows(standing.joint_pos, standing.joint_pos))
+    est.update(rows(standing.joint_pos, lifted_q), 0.02)
+    assert est.in_stance[0].all() and est.in_stance[1].tolist() == [False, True]
+    before = est.x[0].copy(), est.latched[0].copy()
+    est.reset(rows(standing.joint_pos, standing.joint_pos), xy=(1.0, 2.0), rows=[1])
+    assert np.array_equal(est.x[0], before[0]) and np.array_equal(est.latched[0], before[1])
+    assert np.allclose(est.x[1, :2], [1.0, 2.0]) and est.in_stance[1].all()
