@@ -14,11 +14,10 @@ from __future__ import annotations
 
 from control.baseline import BaselineController, PDController
 from control.errors import UserError
-from control.estimation import EstimatedRobot
+from control.estimation import STATES, EstimatedRobot
 from control.sim import G1Sim
 
 CONTROLLERS = ("baseline", "pd", "policy")
-STATES = ("estimated", "privileged")
 
 
 class ControllerError(UserError):

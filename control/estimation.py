@@ -32,6 +32,8 @@ from control.motion.rotations import quat_normalize, quat_to_matrix
 from control.robot import CONTROL_DT, RobotIndex, RobotStateAccess
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
+# What a controller reads: the estimate (what a real G1 can know) or the simulator's truth.
+STATES = ("estimated", "privileged")
 STANCE_HEIGHT = 0.03  # m: a sole this close to the floor carries weight
 _SOLE_RADIUS = 0.005
 
@@ -129,7 +131,7 @@ class BaseEstimator:
         stance feet."""
         c = self.config
         R = quat_to_matrix(quat_normalize(_rows(meas.quat)))
-        a = np.einsum("bij,bj->bi", R.reshape(-1, 3, 3), _rows(meas.accel)) + GRAVITY
+        a = np.einsum("bij,bj->bi", R, _rows(meas.accel)) + GRAVITY
         F = np.eye(6)
         F[:3, 3:] = dt * np.eye(3)
         self.x = self.x @ F.T + np.concatenate([0.5 * dt * dt * a, dt * a], axis=1)

@@ -72,9 +72,9 @@ class G1Sim(RobotStateAccess):
         dt = self.model.opt.timestep
         self.decimation = round(CONTROL_DT / dt)
         if self.decimation < 1 or abs(self.decimation * dt - CONTROL_DT) > 1e-9:
-            raise ValueError(f"a physics step of {self.model.opt.timestep} s does not divide "
+            raise ValueError(f"a physics step of {dt} s does not divide "
                              f"the {CONTROL_DT} s control period")  # fmt: skip
-        self.control_dt = self.model.opt.timestep * self.decimation
+        self.control_dt = dt * self.decimation
         self._unstable = False
         self._fell = False
         self.latency_substeps = 0  # physics substeps before new targets take effect

@@ -46,8 +46,10 @@ def train_tracker(
     from control.tracker.trainer import TrainConfig, Trainer, policy_to_train
     from gesture.library import load_library
 
-    if state not in ("privileged", "estimated"):
-        raise typer.BadParameter(f"--state must be privileged or estimated, not {state!r}")
+    from control.estimation import STATES
+
+    if state not in STATES:
+        raise typer.BadParameter(f"--state must be one of {', '.join(STATES)}, not {state!r}")
     policy = policy_to_train(out, symmetric=symmetric, arm_alpha_max=arm_alpha)
     cfg = TrainConfig(num_envs=envs, total_samples=int(samples), n_random_clips=random_clips,
                       threads=threads, policy=policy, state=state)  # fmt: skip

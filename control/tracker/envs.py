@@ -21,7 +21,7 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from control.baseline import BaselineConfig, WholeBodyID
-from control.estimation import GRAVITY, BaseEstimator, RobotMeasurement
+from control.estimation import GRAVITY, STATES, BaseEstimator, RobotMeasurement
 from control.joints import ARM_JOINTS, LEG_JOINTS, NUM_JOINTS, WAIST_JOINTS, GainSet, gains
 from control.motion.rotations import quat_conj, quat_mul, quat_rotate, quat_to_rotvec
 from control.reference import FUTURE_OFFSETS, joint_derivatives
@@ -40,7 +40,6 @@ KEY_BODIES = ("pelvis", "torso_link", "left_elbow_link", "right_elbow_link",
               "left_wrist_yaw_link", "right_wrist_yaw_link",
               "left_ankle_roll_link", "right_ankle_roll_link")  # fmt: skip
 _PELVIS_K, _TORSO_K = 0, 1
-STATES = ("privileged", "estimated")
 _HANDS_ARMS_K = [2, 3, 4, 5]
 
 

@@ -4,7 +4,7 @@ Python threads share one interpreter lock: in the process that runs the LLM, the
 gesture models, a C call that holds the lock for a few hundred milliseconds (measured: up to
 0.3 s) would stall a 500 Hz thread and trip the robot's command timeout. So the loop that
 answers every LowState runs in its own process (`run_command_loop`, started by
-control.unitree.bridge with the a fresh interpreter) and shares with the controller process one block
+control.unitree.bridge as a fresh interpreter) and shares with the controller process one block
 of shared memory (`LINK_DTYPE`):
 
 - the newest LowState whose CRC held (the C struct bytes) and when it arrived,
