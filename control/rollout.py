@@ -3,15 +3,20 @@
 `rollout` puts the robot at the motion's first pose, steps it through the whole clip with the
 shared `Stepper` and collects what happened (joint and root errors, falls), optionally feeding a
 recorder frame by frame. Every benchmark, the trainer's evaluation and `g1talk replay` use it.
+
+With a `clearance` (control.clearance.HandClearance) the controller follows the motion with its
+hands kept clear of the body, the guard a deployed controller needs against a reference that
+drives a wrist into the hip; errors are still measured against the motion as given.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from control.clearance import HandClearance
 from control.motion import G1Motion
 from control.reference import ReferenceStream
 from control.sim import G1Sim
@@ -52,10 +57,11 @@ class RolloutResult:
 class _Collector:
     """The per-step records of a rollout, with its push and its fall rule."""
 
-    def __init__(self, stepper: Stepper, push: Push | None, stop_on_fall: bool,
-                 on_frame: Callable[[float, G1Sim, np.ndarray], None] | None,
+    def __init__(self, stepper: Stepper, target: ReferenceStream, push: Push | None,
+                 stop_on_fall: bool, on_frame: Callable[[float, G1Sim, np.ndarray], None] | None,
                  time_offset: float) -> None:  # fmt: skip
         self.stepper, self.push, self.stop_on_fall = stepper, push, stop_on_fall
+        self.target = target  # the motion as given: what the errors are measured against
         self.on_frame, self.time_offset = on_frame, time_offset
         self.times, self.q_ref, self.q_sim, self.r_ref, self.r_sim = [], [], [], [], []
         self.fall_time: float | None = None
@@ -76,7 +82,7 @@ class _Collector:
         sim = self.stepper.sim
         t = step.k * sim.control_dt
         self.times.append(t)
-        self.q_ref.append(step.frame.joint_pos)
+        self.q_ref.append(self.target.row(step.k)[7:])
         self.q_sim.append(sim.joint_pos)
         self.r_ref.append(step.frame.root_pos)
         self.r_sim.append(sim.root_pos)
@@ -112,16 +118,23 @@ def rollout(
     push: Push | None = None,
     on_frame: Callable[[float, G1Sim, np.ndarray], None] | None = None,
     time_offset: float = 0.0,
+    clearance: HandClearance | None = None,
 ) -> RolloutResult:
     """Track `motion` from its first frame; on_frame(t, sim, ref_qpos) is called every step."""
-    reference = ReferenceStream.of(motion, 1.0 / sim.control_dt)
+    target = ReferenceStream.of(motion, 1.0 / sim.control_dt)
+    reference = target
+    if clearance is not None:
+        cleared = clearance.clear(motion.joint_pos)
+        if not np.array_equal(cleared, motion.joint_pos):
+            reference = ReferenceStream.of(replace(motion, joint_pos=cleared),
+                                           1.0 / sim.control_dt)  # fmt: skip
     first = reference.row(0)
     if start_from_reference:
         sim.reset(first[7:], root_xy=tuple(first[:2]), root_quat=first[3:7])
     controller.reset()
     stepper = Stepper(sim, controller, reference)
     stepper.anchor()  # the reference root is anchored where the robot stands (feet on the floor)
-    collect = _Collector(stepper, push, stop_on_fall, on_frame, time_offset)
+    collect = _Collector(stepper, target, push, stop_on_fall, on_frame, time_offset)
     if on_frame is not None:
         on_frame(time_offset, sim, stepper.reference_qpos())
     stepper.run(reference.end - 1, before=collect.before, after=collect.after)

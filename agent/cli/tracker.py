@@ -81,6 +81,9 @@ def track(
     controller: str = typer.Option("policy", help="policy, baseline or pd."),
     push: float = typer.Option(0.0, help="Lateral push (N) on the pelvis for 0.2 s mid-clip."),
     checkpoint: Path | None = typer.Option(None, help="Tracker checkpoint (default: shipped)."),
+    clearance: bool = typer.Option(True, "--clearance/--no-clearance",
+                                   help="Keep the hands clear of the body (shoulders roll out "
+                                   "where the motion drives a hand into it)."),
 ) -> None:
     """Execute a motion with the MotionTracker (or a baseline) and record it."""
     from agent.media import ReplayOptions, replay_to_recording
@@ -90,7 +93,8 @@ def track(
 
     m = G1Motion.load(motion)
     p = Push(np.array([0.0, push, 0.0]), start=m.duration / 2) if push else None
-    opts = ReplayOptions(controller=controller, push=p, checkpoint=checkpoint)
+    opts = ReplayOptions(controller=controller, push=p, checkpoint=checkpoint,
+                         clearance=clearance)  # fmt: skip
     with console.status(f"tracking {m.duration:.1f} s with the {controller} controller"):
         result = replay_to_recording(m, out, opts)
     state = f"[red]fell[/] at {result.fall_time:.2f} s" if result.fell else "[green]stayed up[/]"
@@ -100,8 +104,9 @@ def track(
     hit = self_contact(m)
     if hit is not None:
         console.print(f"note: the reference puts {hit.bodies[0]} and {hit.bodies[1]} "
-                      f"{1e3 * hit.depth:.0f} mm into each other at {hit.time:.2f} s; there "
-                      "the simulated robot collides with itself")  # fmt: skip
+                      f"{1e3 * hit.depth:.0f} mm into each other at {hit.time:.2f} s; "
+                      + ("the controller kept the hands clear" if clearance else
+                         "there the simulated robot collides with itself"))  # fmt: skip
 
 
 def import_csv(
@@ -147,6 +152,9 @@ def bench_tracker(
     state: str = typer.Option("estimated", help="What the controllers read: 'estimated' (IMU, "
                               "encoders and the state estimator, as on the robot) or "
                               "'privileged' (the simulator's true base state)."),
+    clearance: bool = typer.Option(True, "--clearance/--no-clearance",
+                                   help="Controllers keep the hands clear of the body, as "
+                                   "deployed (errors against the clip as given)."),
 ) -> None:
     """Policy vs baseline on held-out clips: nominal, randomized physics, and a 40 N push.
 
@@ -162,7 +170,7 @@ def bench_tracker(
     clips = benchmark_clips(split, random_clips, motions, moves)
     config = TrackerBenchConfig(checkpoint=checkpoint, workers=workers, seed=seed,
                                 policy_only=policy_only, all_clips=all_clips,
-                                state=state)  # fmt: skip
+                                state=state, clearance=clearance)  # fmt: skip
     with Progress(console=console) as bar:
         task = bar.add_task("clips", total=None)
         result = run_tracker_bench(clips, config, report=console.print,

@@ -2,7 +2,9 @@
 
 `replay_to_recording` tracks a G1Motion in the sim with a named controller (optionally pushed)
 and writes the reference (as the ghost) and the simulated robot frame by frame, plus events for
-the replay, a fall and an unstable simulation. It returns the rollout's result.
+the replay, a fall and an unstable simulation. It returns the rollout's result. With
+`clearance` the controller keeps the hands clear of the body (control.clearance); the ghost shows
+what it followed, the errors are against the motion as given.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from agent.media.rrd_writer import Recorder
+from control.clearance import HandClearance
 from control.controllers import make_controller
 from control.motion import G1Motion
 from control.robot import RobotConfig
@@ -25,6 +28,7 @@ class ReplayOptions:
     push: Push | None = None
     ghost: bool = True
     checkpoint: Path | None = None  # tracker policy weights (controller "policy")
+    clearance: bool = True  # hands kept clear of the body, as deployed
 
 
 def replay_to_recording(motion: G1Motion, out: Path, options: ReplayOptions = ReplayOptions()
@@ -41,7 +45,8 @@ def replay_to_recording(motion: G1Motion, out: Path, options: ReplayOptions = Re
             rec.log_frame(t, s.data, ref_qpos)
 
         result = rollout(motion, sim, controller, on_frame=on_frame, stop_on_fall=False,
-                         push=options.push)
+                         push=options.push,
+                         clearance=HandClearance() if options.clearance else None)
         if result.fell:
             rec.log_event(result.fall_time, "the robot fell", level="WARN", kind="fall")
         if result.unstable:

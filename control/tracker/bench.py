@@ -5,7 +5,9 @@ randomization, with actuation latency) and a 40 N sideways push on the pelvis fo
 policy and the inverse-dynamics baseline. Scores pool every frame of every clip until a fall
 (per-joint RMSE, signed offset, root RMSE) and count falls. Clips whose references ask more of
 the motors than they can give (`clips.motor_demand`) are run too but reported apart unless
-`all_clips`. Clips run in worker processes, one torch thread each.
+`all_clips`. The controllers keep the hands clear of the body as deployed (control.clearance;
+`clearance=False` tracks the clips as given); errors are against the clips as given. Clips run in
+worker processes, one torch thread each.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from control.clearance import self_contact
+from control.clearance import HandClearance, self_contact
 from control.controllers import make_controller
 from control.errors import UserError
 from control.joints import G1_JOINTS
@@ -50,6 +52,7 @@ class TrackerBenchConfig:
     policy_only: bool = False  # the policy on the executable clips only
     all_clips: bool = False  # score every clip, also those the motors cannot execute
     state: str = "estimated"  # what the controllers read: "estimated" or "privileged" (truth)
+    clearance: bool = True  # controllers keep the hands clear of the body (control.clearance)
 
 
 def benchmark_clips(split: str = "held-out", random_clips: int | None = None,
@@ -96,8 +99,8 @@ def run_tracker_bench(clips: list[Clip], config: TrackerBenchConfig = TrackerBen
            f"more than the motors can give{others}")  # fmt: skip
     controllers = ("policy",) if config.policy_only else ("policy", "baseline")
     checkpoint = str(config.checkpoint) if config.checkpoint else None
-    jobs = [(i, c.motion, checkpoint, config.seed + i, controllers, config.state)
-            for i, c in enumerate(clips) if i in scored or not config.policy_only]  # fmt: skip
+    jobs = [(i, c.motion, checkpoint, config.seed + i, controllers, config.state,
+             config.clearance) for i, c in enumerate(clips) if i in scored or not config.policy_only]  # fmt: skip
     if not jobs:
         raise UserError("none of the clips is within the motors' limits; --all-clips scores them")
     results = []
@@ -117,6 +120,7 @@ def run_tracker_bench(clips: list[Clip], config: TrackerBenchConfig = TrackerBen
     metrics["not_executable"] = {c.name: {"torque": d.torque, "speed": d.speed}
                                  for c, d in rejected}  # fmt: skip
     metrics["state"] = config.state
+    metrics["clearance"] = config.clearance
     metrics["wall_s"] = round(time.time() - t0, 1)
     rows = [_clip_row(r, names[r["index"]], r["index"] in scored) for r in results]
     return TrackerBenchResult(metrics, rows)
@@ -125,7 +129,8 @@ def run_tracker_bench(clips: list[Clip], config: TrackerBenchConfig = TrackerBen
 def _evaluate_clip(job) -> dict:
     """Run one clip under every condition of the benchmark (in a worker process)."""
     torch.set_num_threads(1)
-    i, motion, checkpoint, seed, controllers, state = job
+    i, motion, checkpoint, seed, controllers, state, clear_hands = job
+    clearance = HandClearance() if clear_hands else None
     out = {}
     rng = np.random.default_rng(seed)
     rand = Randomization()
@@ -147,7 +152,7 @@ def _evaluate_clip(job) -> dict:
                 side = 1.0 if rng.random() < 0.5 else -1.0
                 push = Push(np.array([0.0, 40.0 * side, 0.0]), start=t_push, duration=0.2)
             t0 = time.perf_counter()
-            r = rollout(motion, sim, ctl, push=push)
+            r = rollout(motion, sim, ctl, push=push, clearance=clearance)
             wall = time.perf_counter() - t0
             err = r.sim_joint_pos - r.ref_joint_pos
             out[(cond, ctl_name)] = {

@@ -76,3 +76,23 @@ def test_clearance_rejects_bad_rows_and_a_margin_that_reaches_the_rest_pose(guar
         guard.clear(np.zeros((3, 12)))
     with pytest.raises(ValueError, match="rest pose"):
         HandClearance(ClearanceConfig(margin=0.08))
+
+
+@pytest.mark.slow
+def test_a_rollout_with_clearance_follows_the_cleared_arm_and_scores_the_motion_given(hand_in_hip,
+                                                                                     guard):
+    from control.controllers import make_controller
+    from control.rollout import rollout
+    from control.sim import G1Sim
+
+    sim = G1Sim()
+    result = rollout(hand_in_hip, sim, make_controller("policy", sim, state="estimated"),
+                     clearance=guard)  # fmt: skip
+    assert not result.fell
+    # Errors are measured against the motion as given, not the cleared one it followed.
+    frames = np.round(result.times / sim.control_dt).astype(int)
+    q = hand_in_hip.joint_pos[frames]
+    np.testing.assert_array_equal(result.ref_joint_pos, q)
+    roll = JOINT_INDEX["left_shoulder_roll"]
+    k = int(np.argmax(guard.clear(q)[:, roll] - q[:, roll]))
+    assert result.sim_joint_pos[k, roll] - q[k, roll] > 0.05
