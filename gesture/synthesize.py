@@ -10,7 +10,9 @@ before, so the robot can move to phrase 1 while phrase 2 is being synthesized. P
    planned on the anchor's prominent syllable (`gesture.fusion.place`), no gesture label twice
    in a turn and none closer than `min_gap_s` to the previous one;
 4. fusion decodes the upper body; legs and root stay at the standing stance (the tracker keeps
-   balance, the gestures are the arms and waist); joint limits are applied.
+   balance, the gestures are the arms and waist);
+5. arms the beats leave near home rest there and breathe (`gesture.models.arm_rest`), the
+   hands are kept clear of the body, joint limits and the slew limit are applied.
 
 Pieces are decoded with all latents known so far; a later piece can therefore decode the seam
 frames slightly differently from what was sent, and the difference is faded out over
@@ -32,6 +34,7 @@ from control.motion import REFERENCE_FPS, G1Motion, minimum_jerk
 from gesture.audio_features import extract, word_prominence
 from gesture.fusion import FusionConfig, LatentFuser, Placement, place
 from gesture.library import GestureLibrary, load_library
+from gesture.models.arm_rest import ArmRest, RestConfig
 from gesture.models.rvq import DOWNSAMPLE, MotionTokenizer
 
 FPS = REFERENCE_FPS
@@ -82,6 +85,9 @@ class SynthesisConfig:
     # fused gestures can pass the wrists through each other, and the simulated robot's hands
     # then collide. None: no guard.
     hand_clearance_m: float | None = 0.02
+    # Arms near home rest there and breathe (gesture.models.arm_rest): the tokenizer cannot
+    # express rest. None: the decoded arms as they are.
+    rest: RestConfig | None = RestConfig()
 
 
 def stance_motion(upper: np.ndarray, fps: float = FPS) -> G1Motion:
@@ -185,6 +191,7 @@ class TurnSynthesizer:
         self._sent = False  # any motion sent yet
         self._last = home_pose().copy()  # the last joint row sent
         self._finished = False
+        self._rest = ArmRest(home_pose(), self.cfg.rest, seed) if self.cfg.rest else None
 
     # -- audio
     def _append_audio(self, audio: np.ndarray, sample_rate: int, offset: float) -> None:
@@ -353,6 +360,7 @@ class TurnSynthesizer:
         rows = np.repeat(home[None], hi - lo, 0)
         rows[:, list(ARM_JOINTS)] = piece.arms
         rows[:, list(WAIST_JOINTS)] = piece.waist
+        rows = self._rested(rows, lo)
         # Continuity with what was already sent (or with the rest pose at the turn start).
         n = hi - lo
         if not self._sent:
@@ -365,6 +373,7 @@ class TurnSynthesizer:
             prev_row = home.copy()
             prev_row[list(ARM_JOINTS)] = prev.arms[0]
             prev_row[list(WAIST_JOINTS)] = prev.waist[0]
+            prev_row = self._rested(prev_row[None], lo - 1)[0]
             k = np.arange(1, n + 1) / max(cfg.seam_s * FPS, 1)
             fade = 0.5 * (1.0 + np.cos(math.pi * np.clip(k, 0.0, 1.0)))
             rows = rows + fade[:, None] * (self._last - prev_row)[None]
@@ -372,6 +381,16 @@ class TurnSynthesizer:
         self._last = rows[-1].copy()
         self._sent = True
         return rows
+
+    def _rested(self, rows: np.ndarray, lo: int) -> np.ndarray:
+        """Rest rendered on rows of frames lo.., semantic gestures passing unchanged."""
+        if self._rest is None:
+            return rows
+        t = np.arange(lo, lo + len(rows)) / FPS
+        semantic = np.zeros(len(rows))
+        for p in self.placements:
+            semantic = np.maximum(semantic, p.weight(t, self.cfg.fusion))
+        return self._rest.apply(rows, lo, keep=semantic)
 
     def _guarded(self, rows: np.ndarray) -> np.ndarray:
         """Hands kept clear of the body, joint limits, then the slew limit from what was sent.

@@ -68,11 +68,11 @@ def hold_arm_codes(codes: dict, joint_pos: np.ndarray, eps: float) -> dict:
 
 
 class Study:
-    def __init__(self, corpus: Corpus, split: str):
+    def __init__(self, corpus: Corpus, split: str, gpt: str | None = None):
         self.takes = [corpus.take(t) for t in corpus.take_ids(split)]
         self.parts = [BeatPart.of(t) for t in self.takes]
         self.onsets = [audio_onsets(t.audio) for t in self.takes]
-        self.gen = BeatGenerator.load()
+        self.gen = BeatGenerator.load(gpt)
 
     def report(self, name: str, motions: list[np.ndarray], rmse: bool = False) -> None:
         speeds, beats, seconds, bc_sum, bc_n, sq = [], 0, 0.0, 0.0, 0, []
@@ -118,16 +118,45 @@ class Study:
         return out
 
 
+def rest_study(study: Study, thresholds: list[str]) -> None:
+    """The tokenized and generated motion with rest rendered at each INNER:OUTER."""
+    from control.joints import home_pose
+    from gesture.models.arm_rest import ArmRest, RestConfig
+
+    tok = study.gen.tokenizer
+    tokenized = [study.decode({k: v[:6] for k, v in tok.encode(t.motion).items()}, t)
+                 for t in study.takes]  # fmt: skip
+    study.report("tokenized, 6 levels", tokenized, rmse=True)
+    generated = {T: study.generated(T) for T in (0.9, 0.6)}
+    for T, motions in generated.items():
+        study.report(f"generated, T={T}", motions)
+    for spec in thresholds:
+        inner, outer = (float(x) for x in spec.split(":"))
+        cfg = RestConfig(inner, outer)
+        for name, motions in (("tokenized", tokenized), *((f"T={T}", m) for T, m in
+                                                          generated.items())):  # fmt: skip
+            rendered = [ArmRest(home_pose(), cfg, seed=k).apply(q)
+                        for k, q in enumerate(motions)]  # fmt: skip
+            study.report(f"{name}, rest {inner}:{outer}", rendered, rmse=name == "tokenized")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("corpus")
     parser.add_argument("--split", default="test")
     parser.add_argument("--tokenizers", nargs="*", default=None,
                         help="tokenizer checkpoints whose floor to compare (only that)")
+    parser.add_argument("--rest", nargs="*", default=None, metavar="INNER:OUTER",
+                        help="rest rendering (gesture.models.arm_rest) thresholds to compare "
+                             "on the tokenized and generated motion (only that)")  # fmt: skip
+    parser.add_argument("--gpt", default=None, help="Motion-GPT checkpoint (default: shipped)")
     args = parser.parse_args()
-    study = Study(Corpus(args.corpus), args.split)
+    study = Study(Corpus(args.corpus), args.split, args.gpt)
     recorded = [t.motion.joint_pos for t in study.takes]
     study.report("recording", recorded)
+    if args.rest is not None:
+        rest_study(study, args.rest)
+        return
     if args.tokenizers:
         from gesture.models.rvq import MotionTokenizer
 

@@ -85,11 +85,15 @@ def gesture_from_audio(
     seed: int = typer.Option(0, help="Sampling seed."),
     temperature: float = typer.Option(0.9, help="Sampling temperature."),
     top_k: int = typer.Option(50, "--top-k", help="Sample among the k likeliest codes."),
+    rest: bool = typer.Option(True, "--rest/--no-rest", help="Render the arms at rest where "
+                              "they decode near home, as the synthesizer does."),
 ) -> None:
     """Audio-driven beat gestures for a WAV file: Motion-GPT tokens decoded to a G1 motion."""
     import torch
 
+    from control.joints import home_pose
     from gesture.audio_features import extract_file
+    from gesture.models.arm_rest import ArmRest
     from gesture.models.motion_gpt import BeatGenerator
     from gesture.models.rvq import MotionTokenizer
 
@@ -102,6 +106,8 @@ def gesture_from_audio(
     t0 = time.perf_counter()
     codes = gen.stream(seed, temperature, top_k).generate(feats.features)
     motion = gen.tokenizer.decode(codes, frames=feats.num_frames)
+    if rest:
+        motion.joint_pos = ArmRest(home_pose(), seed=seed).apply(motion.joint_pos)
     wall = time.perf_counter() - t0
     motion.source = f"motion-gpt:{wav.name}"
     motion.save(out)
@@ -160,10 +166,13 @@ def bench_gpt(
     seed: int = typer.Option(0, help="First sampling seed."),
     seeds: int = typer.Option(1, min=1, help="Sampling seeds to average over (seed, "
                               "seed+1000, ...); FGD varies from one to the next."),
+    rest: bool = typer.Option(True, "--rest/--no-rest", help="Render the arms at rest where "
+                              "they decode near home, as the synthesizer does."),
 ) -> None:
     """Held-out FGD, Beat Consistency, Diversity, per-joint RMSE and speed of the Motion-GPT."""
     import torch
 
+    from gesture.models.arm_rest import RestConfig
     from gesture.models.metrics import evaluate_over_seeds, fgd_resampled_ground_truth
     from gesture.models.motion_gpt import BeatGenerator
     from gesture.models.rvq import MotionTokenizer
@@ -180,7 +189,8 @@ def bench_gpt(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         metrics = evaluate_over_seeds(gen, corpus, split,
-                                      tuple(seed + 1000 * i for i in range(seeds)))
+                                      tuple(seed + 1000 * i for i in range(seeds)),
+                                      RestConfig() if rest else None)  # fmt: skip
         if corpus.kind == "bootstrap":
             metrics["fgd_resampled_gt"] = fgd_resampled_ground_truth(gen.tokenizer, corpus, split)
     metrics["checkpoint_step"] = gen.meta.get("step")

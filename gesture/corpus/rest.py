@@ -17,6 +17,21 @@ from control.motion import REFERENCE_FPS
 from gesture.corpus.tracks import drift_keyframes, keyframe_track
 
 
+def _breath_gains() -> np.ndarray:
+    g = np.zeros(NUM_JOINTS)
+    g[JOINT_INDEX["waist_pitch"]] = -0.006
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        g[JOINT_INDEX[f"{side}_shoulder_roll"]] = sign * 0.008
+        g[JOINT_INDEX[f"{side}_shoulder_pitch"]] = -0.01
+        g[JOINT_INDEX[f"{side}_elbow"]] = -0.012
+    return g
+
+
+# rad per unit of breath (amplitude about 1): how far each joint moves with a breath.
+BREATH_GAINS = _breath_gains()
+BREATH_RATE_HZ = (0.2, 0.3)  # a speaker's resting rate, drawn per take
+
+
 class WeightShift:
     """Pelvis displacement (y, z) for a leg tilt theta (both hip rolls +theta, ankle rolls
     -theta) that keeps the feet where they stand, by forward kinematics of the G1."""
@@ -60,16 +75,12 @@ def rest_stance(rng: np.random.Generator, shift: WeightShift,
     n, duration = len(t), float(t[-1]) if len(t) else 0.0
     off = np.zeros((n, NUM_JOINTS))
     # Breathing: rate drifting around 0.25 Hz, amplitude swelling slowly.
-    f0 = rng.uniform(0.2, 0.3)
+    f0 = rng.uniform(*BREATH_RATE_HZ)
     rate = f0 * (1.0 + 0.12 * np.sin(2 * np.pi * t / rng.uniform(15, 30) + rng.uniform(0, 6.3)))
     phase = 2 * np.pi * np.cumsum(rate) / REFERENCE_FPS + rng.uniform(0, 6.3)
     amp = rng.uniform(0.7, 1.3) * (1.0 + 0.2 * np.sin(2 * np.pi * t / rng.uniform(10, 20)))
     breath = amp * np.sin(phase)
-    off[:, JOINT_INDEX["waist_pitch"]] -= 0.006 * breath
-    for side, sign in (("left", 1.0), ("right", -1.0)):
-        off[:, JOINT_INDEX[f"{side}_shoulder_roll"]] += sign * 0.008 * breath
-        off[:, JOINT_INDEX[f"{side}_shoulder_pitch"]] -= 0.01 * breath
-        off[:, JOINT_INDEX[f"{side}_elbow"]] -= 0.012 * breath
+    off += breath[:, None] * BREATH_GAINS[None]
 
     # Weight shifts: the legs tilt as a parallelogram, the pelvis follows sideways.
     def next_theta(prev: float) -> float:

@@ -40,8 +40,10 @@ values are only comparable between checkpoints trained against the same RVQ-VAE.
 - Beat-only figures (gesture.models.between_gestures): `arm_speed_ratio`, `beat_rate_ratio`,
   `fgd_beats` (with `fgd_beats_random_baseline`) and `bc_beats` (with `bc_beats_gt`) over the
   frames outside the recording's semantic gestures, which an audio-only generator cannot hear.
-- rtf: seconds of motion generated (tokens sampled and decoded to a G1Motion) per wall second,
-  one torch/BLAS thread; `rtf_cpu` uses this process's CPU time instead (the bench shares its
+- Rest: by default the generated arms are rendered at rest where they decode near home, as the
+  synthesizer renders them (gesture.models.arm_rest); `rest=None` scores the decoded motion.
+- rtf: seconds of motion generated (tokens sampled, decoded to a G1Motion, rest rendered) per
+  wall second, one torch/BLAS thread; `rtf_cpu` uses this process's CPU time instead (the bench shares its
   machine).
 """
 
@@ -53,9 +55,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from control.joints import G1_JOINTS
+from control.joints import G1_JOINTS, home_pose
 from gesture.audio_features import FEATURE_SLICES, FPS
 from gesture.corpus import Resources, recompose_take
+from gesture.models.arm_rest import ArmRest, RestConfig
 from gesture.models.between_gestures import (
     BeatPart,
     TakeMotion,
@@ -140,8 +143,11 @@ def _tokenized(gen, motion):
                                 start_quat=motion.root_quat[0])  # fmt: skip
 
 
-def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0) -> dict:
-    """All metrics of a BeatGenerator on one corpus split (see the module docstring)."""
+def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0,
+                       rest: RestConfig | None = RestConfig()) -> dict:  # fmt: skip
+    """All metrics of a BeatGenerator on one corpus split (see the module docstring); `rest`
+    renders the arms at rest as the synthesizer does (gesture.models.arm_rest), None scores the
+    decoded motion as it is."""
     tok = gen.tokenizer
     takes: list[_Take] = []
     t_motion = t_wall = t_cpu = 0.0
@@ -152,6 +158,8 @@ def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0) -> dict:
         codes = gen.stream(seed + k).generate(take.audio)
         out = tok.decode(codes, frames=gt.num_frames, start_pos=gt.root_pos[0],
                          start_quat=gt.root_quat[0])  # fmt: skip
+        if rest is not None:
+            out.joint_pos = ArmRest(home_pose(), rest, seed + k).apply(out.joint_pos)
         t_wall += time.perf_counter() - w0
         t_cpu += time.process_time() - c0
         t_motion += gt.num_frames / gt.fps
@@ -197,10 +205,11 @@ def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0) -> dict:
     }
 
 
-def evaluate_over_seeds(gen, corpus, split: str = "test", seeds: tuple[int, ...] = (0,)) -> dict:
+def evaluate_over_seeds(gen, corpus, split: str = "test", seeds: tuple[int, ...] = (0,),
+                        rest: RestConfig | None = RestConfig()) -> dict:  # fmt: skip
     """`evaluate_generator` with each sampling seed, averaged (RMSEs pooled over the runs);
     `fgd_per_seed` shows the spread, which one seed hides."""
-    runs = [evaluate_generator(gen, corpus, split, s) for s in seeds]
+    runs = [evaluate_generator(gen, corpus, split, s, rest) for s in seeds]
     if len(runs) == 1:
         return runs[0]
     out = dict(runs[0])
