@@ -35,6 +35,7 @@ from gesture.audio_features import extract, word_prominence
 from gesture.fusion import FusionConfig, LatentFuser, Placement, place
 from gesture.library import GestureLibrary, load_library
 from gesture.models.arm_rest import ArmRest, RestConfig
+from gesture.models.motion_gpt import TEMPERATURE, TOP_K
 from gesture.models.rvq import DOWNSAMPLE, MotionTokenizer
 
 FPS = REFERENCE_FPS
@@ -75,8 +76,8 @@ class SynthesisConfig:
     finish_s: float = 0.6  # back to rest after the last piece
     lead_in_s: float = 0.8  # at most this much motion before a turn's speech starts
     waist_scale: float = 1.0  # scales the generated waist motion (beats only)
-    temperature: float = 0.9
-    top_k: int = 50
+    temperature: float = TEMPERATURE  # Motion-GPT sampling
+    top_k: int = TOP_K
     # rad/s, a slew limit on the reference: at 10, 4 of 30 synthesized turns toppled the
     # baseline (2 the policy); at 7, none of 30, but a 158 s monologue without punctuation
     # toppled the policy twice; at 5, none (scripts/long_turn.py, docs/experiments).

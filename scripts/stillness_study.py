@@ -14,8 +14,12 @@ and the arm joints' RMSE against the recording where that means something:
 
     python scripts/stillness_study.py CORPUS [--split test]
     python scripts/stillness_study.py CORPUS --tokenizers A.safetensors B.safetensors
+    python scripts/stillness_study.py CORPUS --split validation --gpt GPT.safetensors \
+        --rest 0.08:0.2 0.12:0.3 --temperatures 0.9 0.8 0.7
 
-With --tokenizers, only the recording and each tokenizer's floor (6 and 12 levels) are printed.
+With --tokenizers, only the recording and each tokenizer's floor (6 and 12 levels) are printed;
+with --rest, the recording, its 6-level floor and the generated motion at each temperature, each
+as decoded and with rest rendered at each INNER:OUTER (gesture.models.arm_rest).
 """
 
 from __future__ import annotations
@@ -27,8 +31,13 @@ import numpy as np
 
 from control.joints import ARM_JOINTS
 from gesture.corpus.dataset import Corpus, arm_speed
-from gesture.models.between_gestures import BeatPart, beat_consistency, motion_beats
-from gesture.models.metrics import audio_onsets
+from gesture.models.between_gestures import (
+    BeatPart,
+    beat_consistency,
+    frechet_distance,
+    motion_beats,
+)
+from gesture.models.metrics import audio_onsets, motion_latents
 from gesture.models.motion_gpt import BeatGenerator
 
 FPS = 50.0
@@ -73,6 +82,7 @@ class Study:
         self.parts = [BeatPart.of(t) for t in self.takes]
         self.onsets = [audio_onsets(t.audio) for t in self.takes]
         self.gen = BeatGenerator.load(gpt)
+        self._gt_latents = None
 
     def report(self, name: str, motions: list[np.ndarray], rmse: bool = False) -> None:
         speeds, beats, seconds, bc_sum, bc_n, sq = [], 0, 0.0, 0.0, 0, []
@@ -89,10 +99,28 @@ class Study:
             bc_sum, bc_n = bc_sum + total, bc_n + n
             sq.append(((q - take.motion.joint_pos[: len(q)]) ** 2)[:, ARMS].mean())
         line = (f"{name:34s} median arm speed {np.median(np.concatenate(speeds)):.3f} rad/s, "
-                f"{beats / seconds:.2f} beats/s, BC {bc_sum / max(bc_n, 1):.3f}")  # fmt: skip
+                f"{beats / seconds:.2f} beats/s, BC {bc_sum / max(bc_n, 1):.3f}, "
+                f"FGD beats {self.fgd_beats(motions):.3f}")  # fmt: skip
         if rmse:
             line += f", arm RMSE {np.sqrt(np.mean(sq)):.4f} rad"
         print(line, flush=True)
+
+    def fgd_beats(self, motions: list[np.ndarray]) -> float:
+        """Mean per-take FGD of the beat-only token steps' latents against the recording's
+        (bench gpt's fgd_beats)."""
+        tok = self.gen.tokenizer
+        if self._gt_latents is None:
+            self._gt_latents = [motion_latents(tok, t.motion) for t in self.takes]
+        out = []
+        for q, part, take, real in zip(motions, self.parts, self.takes, self._gt_latents):
+            m = take.motion.copy()
+            m.joint_pos = q[: m.num_frames]
+            z = motion_latents(tok, m)
+            steps = min(len(z), len(real))
+            keep = part.token_steps(steps)
+            if keep.sum() > 2:
+                out.append(frechet_distance(z[:steps][keep], real[:steps][keep]))
+        return float(np.mean(out))
 
     def decode(self, codes: dict, take) -> np.ndarray:
         m = take.motion
@@ -118,8 +146,9 @@ class Study:
         return out
 
 
-def rest_study(study: Study, thresholds: list[str]) -> None:
-    """The tokenized and generated motion with rest rendered at each INNER:OUTER."""
+def rest_study(study: Study, thresholds: list[str], temperatures: list[float]) -> None:
+    """The tokenized and generated motion (at each temperature) with rest rendered at each
+    INNER:OUTER."""
     from control.joints import home_pose
     from gesture.models.arm_rest import ArmRest, RestConfig
 
@@ -127,7 +156,7 @@ def rest_study(study: Study, thresholds: list[str]) -> None:
     tokenized = [study.decode({k: v[:6] for k, v in tok.encode(t.motion).items()}, t)
                  for t in study.takes]  # fmt: skip
     study.report("tokenized, 6 levels", tokenized, rmse=True)
-    generated = {T: study.generated(T) for T in (0.9, 0.6)}
+    generated = {T: study.generated(T) for T in temperatures}
     for T, motions in generated.items():
         study.report(f"generated, T={T}", motions)
     for spec in thresholds:
@@ -150,12 +179,14 @@ def main() -> None:
                         help="rest rendering (gesture.models.arm_rest) thresholds to compare "
                              "on the tokenized and generated motion (only that)")  # fmt: skip
     parser.add_argument("--gpt", default=None, help="Motion-GPT checkpoint (default: shipped)")
+    parser.add_argument("--temperatures", nargs="*", type=float, default=[0.9, 0.6],
+                        help="sampling temperatures of the generated motion with --rest")
     args = parser.parse_args()
     study = Study(Corpus(args.corpus), args.split, args.gpt)
     recorded = [t.motion.joint_pos for t in study.takes]
     study.report("recording", recorded)
     if args.rest is not None:
-        rest_study(study, args.rest)
+        rest_study(study, args.rest, args.temperatures)
         return
     if args.tokenizers:
         from gesture.models.rvq import MotionTokenizer

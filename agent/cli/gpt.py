@@ -83,8 +83,10 @@ def gesture_from_audio(
     gpt: Path | None = typer.Option(None, help="Motion-GPT checkpoint (default: shipped)."),
     rvq: Path | None = typer.Option(None, help="Tokenizer checkpoint (default: shipped)."),
     seed: int = typer.Option(0, help="Sampling seed."),
-    temperature: float = typer.Option(0.9, help="Sampling temperature."),
-    top_k: int = typer.Option(50, "--top-k", help="Sample among the k likeliest codes."),
+    temperature: float | None = typer.Option(None, help="Sampling temperature (default: the "
+                                             "synthesizer's)."),
+    top_k: int | None = typer.Option(None, "--top-k", help="Sample among the k likeliest codes "
+                                     "(default: the synthesizer's)."),
     rest: bool = typer.Option(True, "--rest/--no-rest", help="Render the arms at rest where "
                               "they decode near home, as the synthesizer does."),
 ) -> None:
@@ -94,7 +96,7 @@ def gesture_from_audio(
     from control.joints import home_pose
     from gesture.audio_features import extract_file
     from gesture.models.arm_rest import ArmRest
-    from gesture.models.motion_gpt import BeatGenerator
+    from gesture.models.motion_gpt import TEMPERATURE, TOP_K, BeatGenerator
     from gesture.models.rvq import MotionTokenizer
 
     torch.set_num_threads(1)
@@ -104,7 +106,8 @@ def gesture_from_audio(
     gen = BeatGenerator.load(gpt, tok)
     feats = extract_file(wav)
     t0 = time.perf_counter()
-    codes = gen.stream(seed, temperature, top_k).generate(feats.features)
+    codes = gen.stream(seed, TEMPERATURE if temperature is None else temperature,
+                       TOP_K if top_k is None else top_k).generate(feats.features)
     motion = gen.tokenizer.decode(codes, frames=feats.num_frames)
     if rest:
         motion.joint_pos = ArmRest(home_pose(), seed=seed).apply(motion.joint_pos)
@@ -168,13 +171,15 @@ def bench_gpt(
                               "seed+1000, ...); FGD varies from one to the next."),
     rest: bool = typer.Option(True, "--rest/--no-rest", help="Render the arms at rest where "
                               "they decode near home, as the synthesizer does."),
+    temperature: float | None = typer.Option(None, help="Sampling temperature (default: the "
+                                             "synthesizer's)."),
 ) -> None:
     """Held-out FGD, Beat Consistency, Diversity, per-joint RMSE and speed of the Motion-GPT."""
     import torch
 
     from gesture.models.arm_rest import RestConfig
     from gesture.models.metrics import evaluate_over_seeds, fgd_resampled_ground_truth
-    from gesture.models.motion_gpt import BeatGenerator
+    from gesture.models.motion_gpt import TEMPERATURE, BeatGenerator
     from gesture.models.rvq import MotionTokenizer
 
     torch.set_num_threads(1)
@@ -190,7 +195,8 @@ def bench_gpt(
         warnings.simplefilter("ignore")
         metrics = evaluate_over_seeds(gen, corpus, split,
                                       tuple(seed + 1000 * i for i in range(seeds)),
-                                      RestConfig() if rest else None)  # fmt: skip
+                                      RestConfig() if rest else None,
+                                      TEMPERATURE if temperature is None else temperature)
         if corpus.kind == "bootstrap":
             metrics["fgd_resampled_gt"] = fgd_resampled_ground_truth(gen.tokenizer, corpus, split)
     metrics["checkpoint_step"] = gen.meta.get("step")

@@ -64,6 +64,12 @@ from gesture.models.rvq import DOWNSAMPLE, PARTS, MotionTokenizer
 
 CHECKPOINT = Path(__file__).parent / "checkpoints" / "motion_gpt.safetensors"
 AUDIO_TOKEN_DIM = FEATURE_DIM + 2 * DOWNSAMPLE  # pooled features + per-frame onset and loudness
+# Sampling defaults of every caller (the synthesizer, bench gpt, gesture-from-audio). At 0.6,
+# with rest rendered (gesture.models.arm_rest), the beat-only arms move about as fast as the
+# recording's on the corpus validation split; at 0.9 3.6-8x as fast (docs/experiments,
+# 2026-12-25).
+TEMPERATURE = 0.6
+TOP_K = 50
 
 
 class GPTError(UserError):
@@ -447,8 +453,8 @@ class FastRunner:
         """Code `code` of chain item i was chosen: the later heads see its embedding."""
         u += self.head_add[i, code]
 
-    def generate(self, state: GenState, audio: np.ndarray, temperature: float = 0.9,
-                 top_k: int = 50) -> np.ndarray:  # fmt: skip
+    def generate(self, state: GenState, audio: np.ndarray, temperature: float = TEMPERATURE,
+                 top_k: int = TOP_K) -> np.ndarray:  # fmt: skip
         """Pooled, normalized audio (n, AUDIO_TOKEN_DIM) -> codes (n, K); continues `state`."""
         emb = self.audio_embedding(audio)
         out = np.zeros((len(emb), self.k), np.int64)
@@ -545,7 +551,8 @@ class BeatGenerator:
         """Residual levels of codes it predicts (the tokenizer's coarsest ones)."""
         return self.model.cfg.levels
 
-    def stream(self, seed: int = 0, temperature: float = 0.9, top_k: int = 50) -> BeatStream:
+    def stream(self, seed: int = 0, temperature: float = TEMPERATURE,
+               top_k: int = TOP_K) -> BeatStream:  # fmt: skip
         return BeatStream(self, seed, temperature, top_k)
 
     def audio_steps(self, audio_features: np.ndarray) -> np.ndarray:
@@ -568,8 +575,8 @@ def check_tokenizer(cfg: GPTConfig, meta: dict, tok: MotionTokenizer, path: Path
 class BeatStream:
     """Generation that continues across pieces of audio (sentence by sentence)."""
 
-    def __init__(self, generator: BeatGenerator, seed: int = 0, temperature: float = 0.9,
-                 top_k: int = 50):  # fmt: skip
+    def __init__(self, generator: BeatGenerator, seed: int = 0, temperature: float = TEMPERATURE,
+                 top_k: int = TOP_K):  # fmt: skip
         self.generator = generator
         self.temperature = float(temperature)
         self.top_k = int(top_k)

@@ -31,13 +31,15 @@ def test_an_arm_near_home_rests_and_one_far_from_it_passes():
 
 
 def test_the_rest_map_is_continuous_and_monotone_in_the_offset():
-    rest = ArmRest(home_pose(), RestConfig(breathe=False))
+    cfg = RestConfig(breathe=False)
+    rest = ArmRest(home_pose(), cfg)
     d = np.linspace(0.0, 0.4, 401)
     q = np.concatenate([_rows(1, x, 0.0) for x in d])
     norm = np.linalg.norm(rest.apply(q)[:, LEFT] - home_pose()[LEFT], axis=1)
     assert np.all(np.diff(norm) >= -1e-12)
     assert np.abs(np.diff(norm)).max() < 0.01  # no jump: a step of 1 mrad moves by < 10 mrad
-    assert norm[d <= 0.08].max() == 0.0 and np.allclose(norm[d >= 0.2], d[d >= 0.2])
+    assert norm[d <= cfg.inner].max() == 0.0
+    assert np.allclose(norm[d >= cfg.outer], d[d >= cfg.outer])
 
 
 def test_the_breath_joins_across_pieces_and_moves_the_arms_by_a_few_mrad():
@@ -58,7 +60,7 @@ def test_the_breath_joins_across_pieces_and_moves_the_arms_by_a_few_mrad():
 
 
 def test_keep_lets_a_gesture_leave_home_on_time():
-    rest = ArmRest(home_pose(), RestConfig(breathe=False))
+    rest = ArmRest(home_pose(), RestConfig(inner=0.08, outer=0.2, breathe=False))
     q = _rows(4, 0.1, 0.1)
     out = rest.apply(q, keep=np.array([0.0, 0.5, 1.0, 1.0]))
     off = np.linalg.norm(out[:, LEFT] - home_pose()[LEFT], axis=1)
