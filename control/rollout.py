@@ -121,6 +121,7 @@ def rollout(
     clearance: HandClearance | None = None,
 ) -> RolloutResult:
     """Track `motion` from its first frame; on_frame(t, sim, ref_qpos) is called every step."""
+    motion = motion.resample(1.0 / sim.control_dt)  # cleared at the rate it is followed
     target = ReferenceStream.of(motion, 1.0 / sim.control_dt)
     reference = target
     if clearance is not None:

@@ -192,7 +192,8 @@ class TurnSynthesizer:
         self._sent = False  # any motion sent yet
         self._last = home_pose().copy()  # the last joint row sent
         self._finished = False
-        self._rest = ArmRest(home_pose(), self.cfg.rest, seed) if self.cfg.rest else None
+        # Seeded per synthesizer, not per turn: one speaker keeps one way of breathing.
+        self._rest = ArmRest(home_pose(), self.cfg.rest, synth.seed) if self.cfg.rest else None
 
     # -- audio
     def _append_audio(self, audio: np.ndarray, sample_rate: int, offset: float) -> None:
@@ -384,7 +385,7 @@ class TurnSynthesizer:
         return rows
 
     def _rested(self, rows: np.ndarray, lo: int) -> np.ndarray:
-        """Rest rendered on rows of frames lo.., semantic gestures passing unchanged."""
+        """Rest rendered on rows of frames lo.., semantic gestures' offsets passing unchanged."""
         if self._rest is None:
             return rows
         t = np.arange(lo, lo + len(rows)) / FPS

@@ -23,7 +23,7 @@ from gesture.models.arm_rest import ArmRest
 from gesture.models.metrics import motion_latents
 
 sys.path.insert(0, str(Path(__file__).parent))
-from stillness_study import Study  # noqa: E402
+from stillness_study import Study  # noqa: E402  (a sibling script: scripts/ is no package)
 
 
 def fgd_terms(study: Study, motions: list[np.ndarray]) -> tuple[float, float, float]:
@@ -41,11 +41,16 @@ def fgd_terms(study: Study, motions: list[np.ndarray]) -> tuple[float, float, fl
         g, r = z[:n][keep], r[:n][keep]
         rows.append((((g.mean(0) - r.mean(0)) ** 2).sum(), np.trace(np.cov(g, rowvar=False)),
                      np.trace(np.cov(r, rowvar=False))))  # fmt: skip
+    if not rows:
+        raise SystemExit("no take of the split has three beat-only token steps")
     return tuple(float(v) for v in np.mean(rows, axis=0))
 
 
 def beat_only_rows(study: Study, motions: list[np.ndarray]) -> np.ndarray:
-    return np.concatenate([q[: len(p.mask)][p.mask[: len(q)]] for q, p in zip(motions, study.parts)])
+    rows = [q[: len(p.mask)][p.mask[: len(q)]] for q, p in zip(motions, study.parts)]
+    if not rows:
+        raise SystemExit("the split has no takes")
+    return np.concatenate(rows)
 
 
 def main() -> None:

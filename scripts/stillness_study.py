@@ -6,7 +6,7 @@ motion alone decides (median arm speed, motion beats per second, BC against the 
 and the arm joints' RMSE against the recording where that means something:
 
 - the recording; the recording encoded and decoded at 6 and 12 levels (the tokenizer's floor);
-- the shipped Motion-GPT sampled at temperature 0.9 (the default), 0.6, 0.3, 0 (greedy);
+- the shipped Motion-GPT sampled at temperature 0.9, 0.6, 0.3, 0 (greedy);
 - the generated motion through a One-Euro filter (a low-pass whose cutoff rises with speed),
   over a grid of (min cutoff Hz, beta);
 - the recording's tokens with the arm codes held while the recorded arms stay within eps rad
@@ -38,7 +38,7 @@ from gesture.models.between_gestures import (
     motion_beats,
 )
 from gesture.models.metrics import audio_onsets, motion_latents
-from gesture.models.motion_gpt import BeatGenerator
+from gesture.models.motion_gpt import TOP_K, BeatGenerator
 
 FPS = 50.0
 ARMS = list(ARM_JOINTS)
@@ -140,7 +140,7 @@ class Study:
     def generated(self, temperature: float) -> list[np.ndarray]:
         out = []
         for k, take in enumerate(self.takes):
-            top_k = 1 if temperature <= 0 else 50
+            top_k = 1 if temperature <= 0 else TOP_K
             codes = self.gen.stream(k, temperature=temperature, top_k=top_k).generate(take.audio)
             out.append(self.decode(codes, take))
         return out

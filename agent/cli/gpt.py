@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -98,6 +99,7 @@ def gesture_from_audio(
     from gesture.models.arm_rest import ArmRest
     from gesture.models.motion_gpt import TEMPERATURE, TOP_K, BeatGenerator
     from gesture.models.rvq import MotionTokenizer
+    from gesture.synthesize import SynthesisConfig
 
     torch.set_num_threads(1)
     if not wav.is_file():
@@ -109,8 +111,9 @@ def gesture_from_audio(
     codes = gen.stream(seed, TEMPERATURE if temperature is None else temperature,
                        TOP_K if top_k is None else top_k).generate(feats.features)
     motion = gen.tokenizer.decode(codes, frames=feats.num_frames)
-    if rest:
-        motion.joint_pos = ArmRest(home_pose(), seed=seed).apply(motion.joint_pos)
+    rest_config = SynthesisConfig().rest  # rendered as the synthesizer renders it
+    if rest and rest_config is not None:
+        motion.joint_pos = ArmRest(home_pose(), rest_config, seed).apply(motion.joint_pos)
     wall = time.perf_counter() - t0
     motion.source = f"motion-gpt:{wav.name}"
     motion.save(out)
@@ -177,11 +180,12 @@ def bench_gpt(
     """Held-out FGD, Beat Consistency, Diversity, per-joint RMSE and speed of the Motion-GPT."""
     import torch
 
-    from gesture.models.arm_rest import RestConfig
     from gesture.models.metrics import evaluate_over_seeds, fgd_resampled_ground_truth
     from gesture.models.motion_gpt import TEMPERATURE, BeatGenerator
     from gesture.models.rvq import MotionTokenizer
+    from gesture.synthesize import SynthesisConfig
 
+    rest_config = SynthesisConfig().rest  # rendered as the synthesizer renders it
     torch.set_num_threads(1)
     if data is None:
         raise UserError("no corpus: pass --data DIR (made by `g1talk data bootstrap`) "
@@ -195,11 +199,13 @@ def bench_gpt(
         warnings.simplefilter("ignore")
         metrics = evaluate_over_seeds(gen, corpus, split,
                                       tuple(seed + 1000 * i for i in range(seeds)),
-                                      RestConfig() if rest else None,
+                                      rest_config if rest else None,
                                       TEMPERATURE if temperature is None else temperature)
         if corpus.kind == "bootstrap":
             metrics["fgd_resampled_gt"] = fgd_resampled_ground_truth(gen.tokenizer, corpus, split)
     metrics["checkpoint_step"] = gen.meta.get("step")
+    metrics["temperature"] = TEMPERATURE if temperature is None else temperature
+    metrics["rest"] = asdict(rest_config) if rest and rest_config else None
     table = Table("joint", "RMSE (rad)", "paper Table 1", title="per-joint RMSE vs the paper")
     for name, v in metrics["rmse_per_joint"].items():
         table.add_row(name, f"{v:.4f}", f"{PAPER_TABLE1.get(name, float('nan')):.4f}")

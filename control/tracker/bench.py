@@ -100,7 +100,8 @@ def run_tracker_bench(clips: list[Clip], config: TrackerBenchConfig = TrackerBen
     controllers = ("policy",) if config.policy_only else ("policy", "baseline")
     checkpoint = str(config.checkpoint) if config.checkpoint else None
     jobs = [(i, c.motion, checkpoint, config.seed + i, controllers, config.state,
-             config.clearance) for i, c in enumerate(clips) if i in scored or not config.policy_only]  # fmt: skip
+             config.clearance)
+            for i, c in enumerate(clips) if i in scored or not config.policy_only]  # fmt: skip
     if not jobs:
         raise UserError("none of the clips is within the motors' limits; --all-clips scores them")
     results = []

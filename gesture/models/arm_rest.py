@@ -7,13 +7,15 @@ Decoded, the recording's own resting arms therefore wobble at a median 0.48 rad/
 recorded 0.054 (docs/experiments/2026-12-18-stillness-between-gestures.md): no token sequence
 can express rest. The tokens can say *that* an arm rests, by decoding near home; `ArmRest`
 then renders that rest exactly, as the corpus composes it (home plus the rest stance's breath,
-gesture.corpus.rest), and leaves an arm that gestures untouched.
+gesture.corpus.rest), and passes the offset of an arm that gestures unchanged. The breath (a
+few mrad) is added on every frame, as the corpus adds it under its gestures too.
 
 Per arm, with d the norm of its 7 joints' offset from home, the output offset is w(d) times
 the decoded one, w rising smoothly from 0 at `inner` to 1 at `outer`. The map is continuous and
 monotone in d, so an arm leaving home starts a little late and catches up, without a jump.
-The breath is a closed-form function of the frame index: streamed pieces join seamlessly, and
-one seed gives one speaker.
+The breath is the corpus's model (its gains and rate range, rate drifting by 12 %, amplitude
+swelling) in closed form in the frame index, where the corpus sums the rate over a whole take:
+streamed pieces join seamlessly, and one seed gives one speaker.
 """
 
 from __future__ import annotations
@@ -90,7 +92,10 @@ class ArmRest:
             return out
         w = self.rest_weight(out)
         if keep is not None:
-            w = np.maximum(w, np.clip(np.asarray(keep, dtype=np.float64), 0.0, 1.0)[:, None])
+            keep = np.asarray(keep, dtype=np.float64)
+            if keep.shape != (len(out),):
+                raise ValueError(f"keep must be ({len(out)},), got {keep.shape}")
+            w = np.maximum(w, np.clip(keep, 0.0, 1.0)[:, None])
         for k, a in enumerate(ARMS):
             out[:, a] = self.home[a] + w[:, k : k + 1] * (out[:, a] - self.home[a])
         if self.cfg.breathe:

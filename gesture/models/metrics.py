@@ -43,14 +43,14 @@ values are only comparable between checkpoints trained against the same RVQ-VAE.
 - Rest: by default the generated arms are rendered at rest where they decode near home, as the
   synthesizer renders them (gesture.models.arm_rest); `rest=None` scores the decoded motion.
 - rtf: seconds of motion generated (tokens sampled, decoded to a G1Motion, rest rendered) per
-  wall second, one torch/BLAS thread; `rtf_cpu` uses this process's CPU time instead (the bench shares its
-  machine).
+  wall second, one torch/BLAS thread; `rtf_cpu` uses this process's CPU time instead (the bench
+  shares its machine).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -161,7 +161,7 @@ def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0,
         out = tok.decode(codes, frames=gt.num_frames, start_pos=gt.root_pos[0],
                          start_quat=gt.root_quat[0])  # fmt: skip
         if rest is not None:
-            out.joint_pos = ArmRest(home_pose(), rest, seed + k).apply(out.joint_pos)
+            out = replace(out, joint_pos=ArmRest(home_pose(), rest, seed + k).apply(out.joint_pos))
         t_wall += time.perf_counter() - w0
         t_cpu += time.process_time() - c0
         t_motion += gt.num_frames / gt.fps

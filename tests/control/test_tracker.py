@@ -517,7 +517,7 @@ def test_policy_only_pushes_the_policy_as_the_full_benchmark_does(monkeypatch):
 
     pushes = []
 
-    def fake_rollout(motion, sim, ctl, push=None):
+    def fake_rollout(motion, sim, ctl, push=None, clearance=None):
         if push is not None:
             pushes.append((ctl.name, push.start, tuple(push.force)))
         q = np.zeros((5, 29))
@@ -526,10 +526,10 @@ def test_policy_only_pushes_the_policy_as_the_full_benchmark_does(monkeypatch):
 
     monkeypatch.setattr(control.tracker.bench, "rollout", fake_rollout)
     motion = random_gesture(5, seconds=2.0)
-    _evaluate_clip((0, motion, None, 11, ("policy", "baseline"), "estimated"))
+    _evaluate_clip((0, motion, None, 11, ("policy", "baseline"), "estimated", False))
     both = list(pushes)
     pushes.clear()
-    _evaluate_clip((0, motion, None, 11, ("policy",), "estimated"))
+    _evaluate_clip((0, motion, None, 11, ("policy",), "estimated", False))
     assert [p[0] for p in both] == ["policy", "baseline"] and pushes == both[:1]
 
 
