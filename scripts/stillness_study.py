@@ -17,6 +17,8 @@ and the arm joints' RMSE against the recording where that means something:
     python scripts/stillness_study.py CORPUS --split validation --gpt GPT.safetensors \
         --rest 0.08:0.2 0.12:0.3 --temperatures 0.9 0.8 0.7
 
+    python scripts/stillness_study.py CORPUS --split validation --level-temperatures 0.6 0.9,0.5
+
 With --tokenizers, only the recording and each tokenizer's floor (6 and 12 levels) are printed;
 with --rest, the recording, its 6-level floor and the generated motion at each temperature, each
 as decoded and with rest rendered at each INNER:OUTER (gesture.models.arm_rest).
@@ -146,6 +148,35 @@ class Study:
         return out
 
 
+def generated_per_level(study: Study, temperatures: list[float]) -> list[np.ndarray]:
+    """The generated motion with one sampling temperature per residual level (the last one
+    repeated for the finer levels), rest rendered; the runner's own step, its draws in order."""
+    from control.joints import home_pose
+    from gesture.models.arm_rest import ArmRest
+    from gesture.models.motion_gpt import one_blas_thread, sample_logits, split_parts
+
+    gen, run = study.gen, study.gen.runner
+    levels = gen.levels
+    temps = (list(temperatures) + [temperatures[-1]] * levels)[:levels]
+    out = []
+    for k, take in enumerate(study.takes):
+        state = run.new_state(k)
+        emb = run.audio_embedding(gen.audio_steps(take.audio))
+        flat = np.zeros((len(emb), run.k), np.int64)
+        with one_blas_thread():
+            for t in range(len(emb)):
+                u = run.head_inputs(run.hidden(state, run.step_input(emb[t], state.prev)))
+                draws = state.rng.random(run.k)
+                for i in range(run.k):  # the chain body0, arms0, body1, ...: level i // 2
+                    code = sample_logits(run.head_logits(i, u), temps[i // 2], TOP_K, draws[i])
+                    flat[t, i] = code
+                    run.choose(u, i, code)
+                state.prev = flat[t].copy()
+        q = study.decode(split_parts(flat, gen.model.cfg), take)
+        out.append(ArmRest(home_pose(), seed=k).apply(q))
+    return out
+
+
 def rest_study(study: Study, thresholds: list[str], temperatures: list[float]) -> None:
     """The tokenized and generated motion (at each temperature) with rest rendered at each
     INNER:OUTER."""
@@ -181,12 +212,20 @@ def main() -> None:
     parser.add_argument("--gpt", default=None, help="Motion-GPT checkpoint (default: shipped)")
     parser.add_argument("--temperatures", nargs="*", type=float, default=[0.9, 0.6],
                         help="sampling temperatures of the generated motion with --rest")
+    parser.add_argument("--level-temperatures", nargs="*", default=None, metavar="T0,T1,...",
+                        help="per-level sampling temperatures to compare, rest rendered "
+                             "(only that)")  # fmt: skip
     args = parser.parse_args()
     study = Study(Corpus(args.corpus), args.split, args.gpt)
     recorded = [t.motion.joint_pos for t in study.takes]
     study.report("recording", recorded)
     if args.rest is not None:
         rest_study(study, args.rest, args.temperatures)
+        return
+    if args.level_temperatures:
+        for spec in args.level_temperatures:
+            temps = [float(x) for x in spec.split(",")]
+            study.report(f"T per level {spec}, rest", generated_per_level(study, temps))
         return
     if args.tokenizers:
         from gesture.models.rvq import MotionTokenizer
