@@ -76,7 +76,7 @@ class SynthesisConfig:
     finish_s: float = 0.6  # back to rest after the last piece
     lead_in_s: float = 0.8  # at most this much motion before a turn's speech starts
     waist_scale: float = 1.0  # scales the generated waist motion (beats only)
-    temperature: float = TEMPERATURE  # Motion-GPT sampling
+    temperature: float | tuple[float, ...] = TEMPERATURE  # Motion-GPT sampling (or per level)
     top_k: int = TOP_K
     # rad/s, a slew limit on the reference: at 10, 4 of 30 synthesized turns toppled the
     # baseline (2 the policy); at 7, none of 30, but a 158 s monologue without punctuation

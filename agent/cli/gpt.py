@@ -174,8 +174,9 @@ def bench_gpt(
                               "seed+1000, ...); FGD varies from one to the next."),
     rest: bool = typer.Option(True, "--rest/--no-rest", help="Render the arms at rest where "
                               "they decode near home, as the synthesizer does."),
-    temperature: float | None = typer.Option(None, help="Sampling temperature (default: the "
-                                             "synthesizer's)."),
+    temperature: str | None = typer.Option(None, help="Sampling temperature, or one per level "
+                                           "(T0,T1,...; the last repeated); default: the "
+                                           "synthesizer's."),
 ) -> None:
     """Held-out FGD, Beat Consistency, Diversity, per-joint RMSE and speed of the Motion-GPT."""
     import torch
@@ -186,6 +187,7 @@ def bench_gpt(
     from gesture.synthesize import SynthesisConfig
 
     rest_config = SynthesisConfig().rest  # rendered as the synthesizer renders it
+    temps = TEMPERATURE if temperature is None else _temperatures(temperature)
     torch.set_num_threads(1)
     if data is None:
         raise UserError("no corpus: pass --data DIR (made by `g1talk data bootstrap`) "
@@ -199,18 +201,28 @@ def bench_gpt(
         warnings.simplefilter("ignore")
         metrics = evaluate_over_seeds(gen, corpus, split,
                                       tuple(seed + 1000 * i for i in range(seeds)),
-                                      rest_config if rest else None,
-                                      TEMPERATURE if temperature is None else temperature)
+                                      rest_config if rest else None, temps)
         if corpus.kind == "bootstrap":
             metrics["fgd_resampled_gt"] = fgd_resampled_ground_truth(gen.tokenizer, corpus, split)
     metrics["checkpoint_step"] = gen.meta.get("step")
-    metrics["temperature"] = TEMPERATURE if temperature is None else temperature
+    metrics["temperature"] = temps
     metrics["rest"] = asdict(rest_config) if rest and rest_config else None
     table = Table("joint", "RMSE (rad)", "paper Table 1", title="per-joint RMSE vs the paper")
     for name, v in metrics["rmse_per_joint"].items():
         table.add_row(name, f"{v:.4f}", f"{PAPER_TABLE1.get(name, float('nan')):.4f}")
     console.print(table)  # stderr: the JSON stays the last stdout line
     print_metrics(console, metrics, json_out, skip=("rmse_per_joint",))
+
+
+def _temperatures(text: str) -> float | tuple[float, ...]:
+    """--temperature: one number, or one per level separated by commas."""
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"--temperature {text!r}: a number or T0,T1,...") from None
+    if any(v < 0 for v in values):
+        raise typer.BadParameter(f"--temperature {text!r}: temperatures are >= 0")
+    return values[0] if len(values) == 1 else values
 
 
 def register(app: typer.Typer, bench: typer.Typer, train: typer.Typer) -> None:

@@ -35,8 +35,8 @@ _ARM_BREATH[ARMS[0] + ARMS[1]] = BREATH_GAINS[ARMS[0] + ARMS[1]]
 
 @dataclass(frozen=True)
 class RestConfig:
-    inner: float = 0.08  # rad: an arm this close to home (norm over its 7 joints) rests
-    outer: float = 0.2  # rad: from here on the decoded arm passes unchanged
+    inner: float = 0.05  # rad: an arm this close to home (norm over its 7 joints) rests
+    outer: float = 0.15  # rad: from here on the decoded arm passes unchanged
     breathe: bool = True  # add the rest stance's breath to the arms (the waist is generated)
 
     def __post_init__(self) -> None:

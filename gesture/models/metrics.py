@@ -146,7 +146,8 @@ def _tokenized(gen, motion):
 
 def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0,
                        rest: RestConfig | None = RestConfig(),
-                       temperature: float = TEMPERATURE) -> dict:  # fmt: skip
+                       temperature: float | tuple[float, ...] = TEMPERATURE
+                       ) -> dict:  # fmt: skip
     """All metrics of a BeatGenerator on one corpus split (see the module docstring); `rest`
     renders the arms at rest as the synthesizer does (gesture.models.arm_rest), None scores the
     decoded motion as it is."""
@@ -209,7 +210,8 @@ def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0,
 
 def evaluate_over_seeds(gen, corpus, split: str = "test", seeds: tuple[int, ...] = (0,),
                         rest: RestConfig | None = RestConfig(),
-                        temperature: float = TEMPERATURE) -> dict:  # fmt: skip
+                        temperature: float | tuple[float, ...] = TEMPERATURE
+                       ) -> dict:  # fmt: skip
     """`evaluate_generator` with each sampling seed, averaged (RMSEs pooled over the runs);
     `fgd_per_seed` shows the spread, which one seed hides."""
     runs = [evaluate_generator(gen, corpus, split, s, rest, temperature) for s in seeds]

@@ -49,6 +49,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -64,11 +65,12 @@ from gesture.models.rvq import DOWNSAMPLE, PARTS, MotionTokenizer
 
 CHECKPOINT = Path(__file__).parent / "checkpoints" / "motion_gpt.safetensors"
 AUDIO_TOKEN_DIM = FEATURE_DIM + 2 * DOWNSAMPLE  # pooled features + per-frame onset and loudness
-# Sampling defaults of every caller (the synthesizer, bench gpt, gesture-from-audio). At 0.6,
-# with rest rendered (gesture.models.arm_rest), the beat-only arms move about as fast as the
-# recording's on the corpus validation split; at 0.9 3.6-8x as fast (docs/experiments,
-# 2026-12-25).
-TEMPERATURE = 0.6
+# Sampling defaults of every caller (the synthesizer, bench gpt, gesture-from-audio): the
+# coarse level at 0.9, the finer ones at 0.5. With rest rendered (gesture.models.arm_rest) the
+# beat-only arms then move about as fast as the recording's on the corpus validation split, and
+# their FGD is lowest of the settings tried; one temperature of 0.9 moves them 8 x as fast
+# (docs/experiments/2026-12-25-motion-gpt-on-the-voiced-corpus.md).
+TEMPERATURE = (0.9, 0.5)
 TOP_K = 50
 
 
@@ -445,6 +447,15 @@ class FastRunner:
         """The first-layer pre-activations of all heads (K * rank,) for hidden state h."""
         return h @ self.head_w1 + self.head_b1
 
+    def chain_temperatures(self, temperature: float | Sequence[float]) -> list[float]:
+        """The sampling temperature of each chain item, from one or one per level."""
+        if np.ndim(temperature) == 0:
+            return [float(temperature)] * self.k
+        per_level = [float(x) for x in temperature]
+        if not per_level:
+            raise GPTError("need at least one temperature")
+        return [per_level[min(level, len(per_level) - 1)] for _, level in self.cfg.chain]
+
     def head_logits(self, i: int, u: np.ndarray) -> np.ndarray:
         sl, w2, b2 = self.head_out[i]
         return np.maximum(u[sl], 0.0) @ w2 + b2
@@ -453,16 +464,19 @@ class FastRunner:
         """Code `code` of chain item i was chosen: the later heads see its embedding."""
         u += self.head_add[i, code]
 
-    def generate(self, state: GenState, audio: np.ndarray, temperature: float = TEMPERATURE,
+    def generate(self, state: GenState, audio: np.ndarray,
+                 temperature: float | Sequence[float] = TEMPERATURE,
                  top_k: int = TOP_K) -> np.ndarray:  # fmt: skip
-        """Pooled, normalized audio (n, AUDIO_TOKEN_DIM) -> codes (n, K); continues `state`."""
+        """Pooled, normalized audio (n, AUDIO_TOKEN_DIM) -> codes (n, K); continues `state`.
+        `temperature`: one for every level, or one per level (the last repeated)."""
         emb = self.audio_embedding(audio)
         out = np.zeros((len(emb), self.k), np.int64)
+        per_item = self.chain_temperatures(temperature)
         for t in range(len(emb)):
             u = self.head_inputs(self.hidden(state, self.step_input(emb[t], state.prev)))
             draws = state.rng.random(self.k)
             for i in range(self.k):  # along the chain: each head sees the codes chosen before
-                code = sample_logits(self.head_logits(i, u), temperature, top_k, draws[i])
+                code = sample_logits(self.head_logits(i, u), per_item[i], top_k, draws[i])
                 out[t, i] = code
                 self.choose(u, i, code)
             state.prev = out[t].copy()
@@ -551,7 +565,7 @@ class BeatGenerator:
         """Residual levels of codes it predicts (the tokenizer's coarsest ones)."""
         return self.model.cfg.levels
 
-    def stream(self, seed: int = 0, temperature: float = TEMPERATURE,
+    def stream(self, seed: int = 0, temperature: float | Sequence[float] = TEMPERATURE,
                top_k: int = TOP_K) -> BeatStream:  # fmt: skip
         return BeatStream(self, seed, temperature, top_k)
 
@@ -575,10 +589,11 @@ def check_tokenizer(cfg: GPTConfig, meta: dict, tok: MotionTokenizer, path: Path
 class BeatStream:
     """Generation that continues across pieces of audio (sentence by sentence)."""
 
-    def __init__(self, generator: BeatGenerator, seed: int = 0, temperature: float = TEMPERATURE,
+    def __init__(self, generator: BeatGenerator, seed: int = 0,
+                 temperature: float | Sequence[float] = TEMPERATURE,
                  top_k: int = TOP_K):  # fmt: skip
         self.generator = generator
-        self.temperature = float(temperature)
+        self.temperature = temperature
         self.top_k = int(top_k)
         self._state = generator.runner.new_state(seed)
         self.codes: dict[str, np.ndarray] = {p: np.zeros((generator.levels, 0), np.int64)

@@ -163,6 +163,23 @@ def test_tiny_model_overfits_a_short_sequence(tmp_path):
 # ----------------------------------------------------------------------------- generation
 
 
+def test_a_temperature_per_level_samples_each_level_at_its_own(generator):
+    run = generator.runner
+    levels = [level for _, level in run.cfg.chain]
+    assert run.chain_temperatures(0.7) == [0.7] * run.k
+    per = run.chain_temperatures((0.9, 0.5))
+    assert per == [0.9 if level == 0 else 0.5 for level in levels]
+    x = _audio(40)
+    # One per level, all 0, is greedy everywhere; greedy on level 0 only differs from it.
+    greedy = generator.stream(seed=1, temperature=0.0).generate(x)
+    np.testing.assert_array_equal(generator.stream(seed=1, temperature=(0.0,)).generate(x)["arms"],
+                                  greedy["arms"])  # fmt: skip
+    mixed = generator.stream(seed=1, temperature=(0.0, 1.0)).generate(x)
+    assert (mixed["arms"][1:] != greedy["arms"][1:]).any()
+    with pytest.raises(GPTError, match="at least one"):
+        run.chain_temperatures(())
+
+
 def test_same_seed_same_codes_other_seed_other_codes(generator):
     x = _audio(120)
     a = generator.stream(seed=3).generate(x)
