@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from control.joints import HOME_PELVIS_HEIGHT, JOINT_INDEX, NUM_JOINTS, home_pose
+from control.motion import REFERENCE_FPS, G1Motion
 from control.robot import ARM_LINKS, RobotIndex, load_model, robot_contacts
 
 
@@ -151,3 +152,9 @@ class HandClearance:
                 for side, (j, sign) in _ROLL.items():
                     row[j] += sign * short[side] / self.config.lever
         return q
+
+    def clear_motion(self, motion: G1Motion, fps: float = REFERENCE_FPS) -> G1Motion:
+        """`motion` at `fps` (the rate a controller follows it) with the hands cleared."""
+        m = motion.resample(fps)
+        m.joint_pos = self.clear(m.joint_pos)
+        return m

@@ -4,19 +4,19 @@
 shared `Stepper` and collects what happened (joint and root errors, falls), optionally feeding a
 recorder frame by frame. Every benchmark, the trainer's evaluation and `g1talk replay` use it.
 
-With a `clearance` (control.clearance.HandClearance) the controller follows the motion with its
-hands kept clear of the body, the guard a deployed controller needs against a reference that
-drives a wrist into the hip; errors are still measured against the motion as given.
+`follow` is a motion the controller follows instead of the one scored, e.g. the motion with its
+hands kept clear of the body (control.clearance.HandClearance.clear_motion), the guard a deployed
+controller needs against a reference that drives a wrist into the hip; errors are still
+measured against the motion as given.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from control.clearance import HandClearance
 from control.motion import G1Motion
 from control.reference import ReferenceStream
 from control.sim import G1Sim
@@ -118,17 +118,12 @@ def rollout(
     push: Push | None = None,
     on_frame: Callable[[float, G1Sim, np.ndarray], None] | None = None,
     time_offset: float = 0.0,
-    clearance: HandClearance | None = None,
+    follow: G1Motion | None = None,
 ) -> RolloutResult:
-    """Track `motion` from its first frame; on_frame(t, sim, ref_qpos) is called every step."""
-    motion = motion.resample(1.0 / sim.control_dt)  # cleared at the rate it is followed
+    """Track `motion` (or `follow`, scored against `motion`) from its first frame;
+    on_frame(t, sim, ref_qpos) is called every step."""
     target = ReferenceStream.of(motion, 1.0 / sim.control_dt)
-    reference = target
-    if clearance is not None:
-        cleared = clearance.clear(motion.joint_pos)
-        if not np.array_equal(cleared, motion.joint_pos):
-            reference = ReferenceStream.of(replace(motion, joint_pos=cleared),
-                                           1.0 / sim.control_dt)  # fmt: skip
+    reference = target if follow is None else ReferenceStream.of(follow, 1.0 / sim.control_dt)
     first = reference.row(0)
     if start_from_reference:
         sim.reset(first[7:], root_xy=tuple(first[:2]), root_quat=first[3:7])

@@ -139,42 +139,14 @@ class Study:
                                     start_quat=t.motion.root_quat[0]).joint_pos
                          for t in self.takes], rmse=True)  # fmt: skip
 
-    def generated(self, temperature: float) -> list[np.ndarray]:
+    def generated(self, temperature: float | tuple[float, ...]) -> list[np.ndarray]:
+        """Generated at one temperature or one per level (greedy at a single 0)."""
         out = []
         for k, take in enumerate(self.takes):
-            top_k = 1 if temperature <= 0 else TOP_K
+            top_k = 1 if np.ndim(temperature) == 0 and temperature <= 0 else TOP_K
             codes = self.gen.stream(k, temperature=temperature, top_k=top_k).generate(take.audio)
             out.append(self.decode(codes, take))
         return out
-
-
-def generated_per_level(study: Study, temperatures: list[float]) -> list[np.ndarray]:
-    """The generated motion with one sampling temperature per residual level (the last one
-    repeated for the finer levels), rest rendered; the runner's own step, its draws in order."""
-    from control.joints import home_pose
-    from gesture.models.arm_rest import ArmRest
-    from gesture.models.motion_gpt import one_blas_thread, sample_logits, split_parts
-
-    gen, run = study.gen, study.gen.runner
-    levels = gen.levels
-    temps = (list(temperatures) + [temperatures[-1]] * levels)[:levels]
-    out = []
-    for k, take in enumerate(study.takes):
-        state = run.new_state(k)
-        emb = run.audio_embedding(gen.audio_steps(take.audio))
-        flat = np.zeros((len(emb), run.k), np.int64)
-        with one_blas_thread():
-            for t in range(len(emb)):
-                u = run.head_inputs(run.hidden(state, run.step_input(emb[t], state.prev)))
-                draws = state.rng.random(run.k)
-                for i in range(run.k):  # the chain body0, arms0, body1, ...: level i // 2
-                    code = sample_logits(run.head_logits(i, u), temps[i // 2], TOP_K, draws[i])
-                    flat[t, i] = code
-                    run.choose(u, i, code)
-                state.prev = flat[t].copy()
-        q = study.decode(split_parts(flat, gen.model.cfg), take)
-        out.append(ArmRest(home_pose(), seed=k).apply(q))
-    return out
 
 
 def rest_study(study: Study, thresholds: list[str], temperatures: list[float]) -> None:
@@ -223,9 +195,14 @@ def main() -> None:
         rest_study(study, args.rest, args.temperatures)
         return
     if args.level_temperatures:
+        from control.joints import home_pose
+        from gesture.models.arm_rest import ArmRest
+
         for spec in args.level_temperatures:
-            temps = [float(x) for x in spec.split(",")]
-            study.report(f"T per level {spec}, rest", generated_per_level(study, temps))
+            temps = tuple(float(x) for x in spec.split(","))
+            rendered = [ArmRest(home_pose(), seed=k).apply(q)
+                        for k, q in enumerate(study.generated(temps))]  # fmt: skip
+            study.report(f"T per level {spec}, rest", rendered)
         return
     if args.tokenizers:
         from gesture.models.rvq import MotionTokenizer

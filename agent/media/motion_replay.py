@@ -46,7 +46,7 @@ def replay_to_recording(motion: G1Motion, out: Path, options: ReplayOptions = Re
 
         result = rollout(motion, sim, controller, on_frame=on_frame, stop_on_fall=False,
                          push=options.push,
-                         clearance=HandClearance() if options.clearance else None)
+                         follow=HandClearance().clear_motion(motion) if options.clearance else None)
         if result.fell:
             rec.log_event(result.fall_time, "the robot fell", level="WARN", kind="fall")
         if result.unstable:

@@ -12,6 +12,7 @@ worker processes, one torch thread each.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -131,7 +132,7 @@ def _evaluate_clip(job) -> dict:
     """Run one clip under every condition of the benchmark (in a worker process)."""
     torch.set_num_threads(1)
     i, motion, checkpoint, seed, controllers, state, clear_hands = job
-    clearance = HandClearance() if clear_hands else None
+    follow = _clearance().clear_motion(motion) if clear_hands else None  # once for every run
     out = {}
     rng = np.random.default_rng(seed)
     rand = Randomization()
@@ -153,7 +154,7 @@ def _evaluate_clip(job) -> dict:
                 side = 1.0 if rng.random() < 0.5 else -1.0
                 push = Push(np.array([0.0, 40.0 * side, 0.0]), start=t_push, duration=0.2)
             t0 = time.perf_counter()
-            r = rollout(motion, sim, ctl, push=push, clearance=clearance)
+            r = rollout(motion, sim, ctl, push=push, follow=follow)
             wall = time.perf_counter() - t0
             err = r.sim_joint_pos - r.ref_joint_pos
             out[(cond, ctl_name)] = {
@@ -182,6 +183,12 @@ def _clip_row(result: dict, name: str, scored: bool) -> dict:
                     "rmse_mean": round(float(rmse.mean()), 5),
                     "rmse": [round(float(v), 5) for v in rmse]}  # fmt: skip
     return row
+
+
+@functools.cache
+def _clearance() -> HandClearance:
+    """One hand guard per worker process (building one compiles the robot model)."""
+    return HandClearance()
 
 
 def _nominal_model():

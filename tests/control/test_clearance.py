@@ -87,7 +87,7 @@ def test_a_rollout_with_clearance_follows_the_cleared_arm_and_scores_the_motion_
 
     sim = G1Sim()
     result = rollout(hand_in_hip, sim, make_controller("policy", sim, state="estimated"),
-                     clearance=guard)  # fmt: skip
+                     follow=guard.clear_motion(hand_in_hip))  # fmt: skip
     assert not result.fell
     # Errors are measured against the motion as given, not the cleared one it followed.
     frames = np.round(result.times / sim.control_dt).astype(int)

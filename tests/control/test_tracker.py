@@ -517,7 +517,7 @@ def test_policy_only_pushes_the_policy_as_the_full_benchmark_does(monkeypatch):
 
     pushes = []
 
-    def fake_rollout(motion, sim, ctl, push=None, clearance=None):
+    def fake_rollout(motion, sim, ctl, push=None, follow=None):
         if push is not None:
             pushes.append((ctl.name, push.start, tuple(push.force)))
         q = np.zeros((5, 29))
