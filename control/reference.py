@@ -77,6 +77,11 @@ class ReferenceStream:
         m = motion.resample(self.fps)  # a copy when the rate is already right
         self._rows = np.concatenate([self._rows, m.qpos()])
 
+    def hold(self, frames: int) -> None:
+        """Append `frames` copies of the last frame (a pause in place)."""
+        if frames > 0 and len(self._rows):
+            self._rows = np.concatenate([self._rows, np.repeat(self._rows[-1:], frames, 0)])
+
     def row(self, k: int) -> np.ndarray:
         """The qpos row at global frame k (clamped to the frames held)."""
         i = min(max(k - self._base, 0), len(self._rows) - 1)

@@ -8,8 +8,8 @@ through the shared `control.stepper.Stepper`, a frame only once the reference ex
 FUTURE_FRAMES ahead of it (what the tracker observes), so the physics never depends on thread
 timing: offline runs are deterministic. Offline mode steps as fast as it can and only records;
 real-time mode (`realtime`) paces the sim on the wall clock, idles at rest while the reply is
-being written, and plays each phrase (sounddevice, when an output device exists) when the sim
-reaches it.
+being written, holds the robot's pose while a phrase is late (agent.app.turn) and plays each
+phrase (sounddevice, when an output device exists) when the sim reaches it.
 
 Between turns the robot idles at the standing rest pose. A fall (or an unstable simulation) is
 logged as an event; the robot is then reset standing on its soles at the origin, legs at the

@@ -118,11 +118,13 @@ _END = object()
 
 
 def stage_items(q: queue.Queue, stop: threading.Event,
-                on_wait: Callable[[], None] | None = None) -> Iterator[object]:  # fmt: skip
-    """Items of a stage queue until its end; re-raises a stage's exception."""
+                on_wait: Callable[[], None] | None = None,
+                poll_s: float = POLL_S) -> Iterator[object]:  # fmt: skip
+    """Items of a stage queue until its end; re-raises a stage's exception. `on_wait` runs
+    whenever nothing came for `poll_s`."""
     while True:
         try:
-            item = q.get(timeout=POLL_S)
+            item = q.get(timeout=poll_s)
         except queue.Empty:
             if stop.is_set():
                 return

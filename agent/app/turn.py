@@ -8,7 +8,9 @@ stages run on the session's threads, joined by queues:
     motion  (GestureSynthesizer: phrase -> the reference motion of exactly that phrase)
 
 and the main thread consumes the motion queue: it appends each phrase's motion to the session's
-reference, logs words and gestures, and steps the robot through what is there. `Turn.run` returns
+reference, logs words and gestures, and steps the robot through what is there. In real time a
+robot cannot wait: when the next phrase is late, the robot holds the pose the reference ends on,
+frame by frame, and the rest of the turn (motion, audio, words, gestures) comes that much later. `Turn.run` returns
 the `TurnResult` also when the turn is interrupted (Ctrl-C, a stage's error): what was said by
 then is kept and the recording gets its audio.
 """
@@ -24,12 +26,16 @@ from concurrent.futures import wait as wait_futures
 from dataclasses import dataclass, field
 from typing import Protocol
 
+import numpy as np
+
 from agent.app.llm import FALLBACK_REPLY
 from agent.app.persona import FALLBACK_LINE, Persona, acknowledgement
 from agent.app.streaming import POLL_S, ReplyStreamer, run_stage, stage_items, timed
 from agent.speech import NothingToSayError, assemble
 from control.errors import UserError
 from control.reference import FUTURE_FRAMES
+
+HOLD_POLL_S = 0.005  # real time: a late phrase is noticed within this, well inside a frame
 
 
 class SessionError(UserError):
@@ -127,6 +133,8 @@ class Turn:
         self.t_turn: float | None = None  # session time the speech starts
         self.k0 = 0  # its frame
         self.audio_start: dict[int, object] = {}  # real-time: frame -> chunk to play there
+        self.held = 0  # real-time: frames held so far waiting for late phrases
+        self.chunk_held: list[int] = []  # `held` when each phrase was played
         # A gesture the user asks for is made while the robot answers (user turns only).
         self.request = session.requests.detect(text) if role == "user" else None
         self.result.request = self.request
@@ -230,8 +238,10 @@ class Turn:
         session.turns.append(self.result)
         interrupted = False
         try:
-            waiting = self._idle_while_waiting if session.player is not None else None
-            for chunk, piece in stage_items(q_motion, self.stop, waiting):
+            waiting, poll = None, POLL_S
+            if session.player is not None:
+                waiting, poll = self._idle_while_waiting, HOLD_POLL_S
+            for chunk, piece in stage_items(q_motion, self.stop, waiting, poll):
                 self._play(chunk, piece)
             wait_futures(threads, timeout=5.0)
         except BaseException:
@@ -247,10 +257,15 @@ class Turn:
         return self.result
 
     def _idle_while_waiting(self) -> None:
-        """Real-time: the robot stands on at rest while the reply is being written."""
+        """Real-time: the robot stands on at rest while the reply is being written, and holds
+        its pose for a frame when the next phrase is late."""
+        session = self.session
         if self.t_turn is None:
-            self.session.append_rest(POLL_S)
-            self.session.step_to(self.session.reference.end, self.cb)
+            session.append_rest(POLL_S)
+        else:
+            session.reference.hold(1)
+            self.held += 1
+        session.step_to(session.reference.end, self.cb)
 
     def _play(self, chunk, piece) -> None:
         """One phrase's motion (chunk None: the return to rest) onto the reference, stepped."""
@@ -264,10 +279,11 @@ class Turn:
             label = "user" if self.role == "user" else "robot"
             session.log_event(self.t_turn, f"turn {result.index + 1} ({label}): {self.text}",
                               kind="turn")  # fmt: skip
+        shift = self.held / fps  # a late phrase plays later by the frames held for it
         if chunk is not None:
             self._log_phrase(chunk)
         for ev in piece.events:
-            ts = self.t_turn + ev.stroke
+            ts = self.t_turn + shift + ev.stroke
             result.gestures.append((ts, ev))
             session.log_event(ts, f"{ev.label} on '{ev.anchor_word}' (score {ev.score:.2f})",
                               kind="gesture")  # fmt: skip
@@ -288,13 +304,15 @@ class Turn:
     def _log_phrase(self, chunk) -> None:
         session = self.session
         self.chunks.append(chunk)
+        self.chunk_held.append(self.held)
         if self.cb.on_sentence is not None:
             self.cb.on_sentence(chunk.text)
+        t0 = self.t_turn + self.held / session.fps
         if session.recorder is not None:
             for w in chunk.words:
-                session.recorder.log_word(self.t_turn + w.start, w.text)
+                session.recorder.log_word(t0 + w.start, w.text)
         if session.player is not None:
-            self.audio_start[self.k0 + int(round(chunk.offset * session.fps))] = chunk
+            self.audio_start[self.k0 + self.held + int(round(chunk.offset * session.fps))] = chunk
 
     def _player_hook(self) -> Callable[[int], None] | None:
         player = self.session.player
@@ -325,7 +343,24 @@ class Turn:
             result.speech_s = utterance.duration
             recorder = self.session.recorder
             if recorder is not None and self.t_turn is not None:
-                recorder.log_audio(self.t_turn, utterance.audio, utterance.sample_rate)
+                audio = utterance.audio
+                if any(self.chunk_held):
+                    audio = played_audio(chunks, self.chunk_held, utterance.sample_rate,
+                                         self.session.fps)  # fmt: skip
+                recorder.log_audio(self.t_turn, audio, utterance.sample_rate)
         # Frames are sent every FLUSH_FRAMES and on close, not at each turn's end: a flush
         # costs ~45 ms however few frames it holds (two calls per body and joint), and short
         # turns made it 6 % of a turn's wall time.
+
+
+def played_audio(chunks: list, held: list[int], sample_rate: int, fps: float) -> np.ndarray:
+    """A turn's audio as it played in real time: each phrase after the frames the robot held
+    (`held[i]` frames before phrase i, counted from the turn's start), silence there."""
+    pieces, done = [], 0
+    for chunk, frames in zip(chunks, held):
+        gap = int(round((frames - done) * sample_rate / fps))
+        if gap > 0:
+            pieces.append(np.zeros(gap, np.float32))
+        pieces.append(np.asarray(chunk.audio, np.float32))
+        done = frames
+    return np.concatenate(pieces) if pieces else np.zeros(0, np.float32)

@@ -1,6 +1,7 @@
 """The agent's session: dialogue files, the streamed turn pipeline, recordings, falls, Ctrl-C."""
 
 import os
+import time
 import signal
 
 import numpy as np
@@ -231,3 +232,81 @@ def test_real_time_turn_plays_through_an_alsa_null_device(tmp_path):
     assert got["device"] and got["playing"] and got["chunks"] >= 2
     assert got["underruns"] == 0
     assert got["wall_s"] >= 0.9 * got["speech_s"], "real-time pacing"
+
+
+class _LatePhrases:
+    """A synthesizer whose turns make every phrase after the first `delay_s` late."""
+
+    def __init__(self, synth, delay_s: float):
+        self.synth, self.delay_s = synth, delay_s
+
+    def __getattr__(self, name):
+        return getattr(self.synth, name)
+
+    def turn(self, *args, **kwargs):
+        inner, delay, count = self.synth.turn(*args, **kwargs), self.delay_s, [0]
+
+        class Late:
+            def __getattr__(self, name):
+                return getattr(inner, name)
+
+            def add(self, chunk):
+                count[0] += 1
+                if count[0] > 1:
+                    time.sleep(delay)
+                return inner.add(chunk)
+
+        return Late()
+
+
+@pytest.mark.slow
+def test_real_time_robot_holds_its_pose_while_a_phrase_is_late(tmp_path, synthesizer):
+    """In real time the robot never waits: while the second phrase is late it holds the pose
+    the first ends on, frame by frame at 50 Hz, and the second phrase's audio, words and
+    gestures come that much later."""
+    cfg = SessionConfig(controller="baseline", beats=False, realtime=True, mute=True)
+    out = tmp_path / "late.rrd"
+    with Session(cfg, out, synthesizer=_LatePhrases(synthesizer, 2.5)) as s:
+        s.trace = []
+        t0 = time.perf_counter()
+        r = s.say("Hello there. This second sentence arrives late.")
+        wall = time.perf_counter() - t0
+        turn = s._turn
+    assert r.falls == 0
+    assert len(turn.chunk_held) >= 2 and turn.chunk_held[0] == 0
+    held = turn.chunk_held[-1]
+    # The delay less the first phrase's playing time (about 1.6 s) was held.
+    assert 0.4 * 50 <= held <= 2.5 * 50, held
+    # Stepped at the frame rate all along: the frames stepped cover the turn's wall time.
+    assert len(s.trace) / 50 >= 0.9 * wall
+    refs = np.stack([q for q, _ in s.trace])
+    still = np.all(np.abs(np.diff(refs[:, 7:], axis=0)) < 1e-12, axis=1)
+    longest, run = 0, 0
+    for flag in still:
+        run = run + 1 if flag else 0
+        longest = max(longest, run)
+    assert longest >= held - 1
+    # The recording's words of the late phrase come later by the frames held.
+    words = read_recording(out, "speech").texts("/speech/words")
+    late = turn.chunks[-1].words[0]
+    t_word = [t for t, _, text in words if text == late.text][-1]
+    assert t_word == pytest.approx(turn.t_turn + held / 50 + late.start, abs=0.03)
+    import io
+    import wave
+
+    (_, blob), = read_recording(out, "audio").audio("/audio")
+    with wave.open(io.BytesIO(blob)) as w:
+        samples, rate = w.getnframes(), w.getframerate()
+    speech = sum(len(c.audio) for c in turn.chunks)
+    assert samples == pytest.approx(speech + held * rate / 50, abs=rate / 50)
+
+
+def test_played_audio_puts_the_held_frames_before_each_late_phrase():
+    from types import SimpleNamespace
+
+    from agent.app.turn import played_audio
+
+    a, b = np.ones(100, np.float32), 2 * np.ones(50, np.float32)
+    out = played_audio([SimpleNamespace(audio=a), SimpleNamespace(audio=b)], [0, 3], 1000, 50.0)
+    assert len(out) == 100 + 60 + 50
+    assert np.all(out[100:160] == 0) and np.all(out[160:] == 2) and np.all(out[:100] == 1)

@@ -69,3 +69,17 @@ def test_rollout_records_every_frame_of_a_clip():
     assert len(r.times) == m.num_frames - 1
     assert np.allclose(r.ref_joint_pos, m.joint_pos[1:])
     assert float(r.joint_rmse.mean()) < 0.05
+
+
+def test_hold_repeats_the_last_frame_at_rest():
+    m = random_gesture(9, seconds=1.0)
+    ref = ReferenceStream.of(m)
+    end = ref.end
+    ref.hold(5)
+    assert ref.end == end + 5
+    for k in range(end - 1, end + 5):
+        assert np.array_equal(ref.row(k), ref.row(end - 1))
+    assert np.allclose(ref.frame(end + 2).joint_vel, 0.0)
+    empty = ReferenceStream()
+    empty.hold(3)
+    assert empty.end == 0
