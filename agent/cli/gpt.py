@@ -41,6 +41,13 @@ def train_gpt_cmd(
     cache: Path = typer.Option(Path("runs/gpt_cache"), help="Token cache (keyed by RVQ+corpus)."),
     levels: int = typer.Option(6, help="Residual levels it predicts (the tokenizer's first N; "
                                "finer levels of a deeper tokenizer are left out)."),
+    init: Path | None = typer.Option(None, help="Start from this checkpoint's weights (a "
+                                     "fine-tune with a fresh schedule)."),
+    sampled_share: float = typer.Option(0.0, help="Scheduled sampling: share of previous-step "
+                                        "inputs replaced by the model's own samples."),
+    sampled_ramp: int = typer.Option(0, help="Steps over which that share rises from 0."),
+    sampled_passes: int = typer.Option(2, help="Sampling passes per step (each samples from "
+                                       "the inputs the previous one mixed)."),
 ) -> None:
     """Train the Motion-GPT (resumable; checkpoint, best, log and loss plot next to OUT)."""
     import torch
@@ -60,7 +67,13 @@ def train_gpt_cmd(
     train_steps = tokens.splits["train"].steps
     console.print(f"{train_steps} training token steps ({train_steps * 0.08 / 60:.1f} min), "
                   f"RVQ-VAE {tokens.rvq_hash} (step {tok_meta.get('step')})")  # fmt: skip
-    cfg = GPTTrainConfig(steps=steps, batch=batch, lr=lr, max_minutes=minutes)
+    if init is not None and not init.is_file():
+        raise UserError(f"--init {init}: no such checkpoint")
+    if not 0.0 <= sampled_share <= 1.0:
+        raise UserError(f"--sampled-share must be within 0..1, got {sampled_share}")
+    cfg = GPTTrainConfig(steps=steps, batch=batch, lr=lr, max_minutes=minutes,
+                         sampled_share=sampled_share, sampled_ramp=sampled_ramp,
+                         sampled_passes=sampled_passes, init=str(init) if init else "")  # fmt: skip
     with Progress(TextColumn("[bold]Motion-GPT"), BarColumn(), TextColumn("step {task.completed}"
                   "/{task.total}"), TextColumn("{task.fields[info]}"), TimeRemainingColumn(),
                   console=console) as bar:  # fmt: skip

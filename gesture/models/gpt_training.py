@@ -8,6 +8,17 @@ where generation starts from nothing); the loss is the mean cross-entropy of the
 the true coarser codes fed to the finer heads (teacher forcing). Validation loss on fixed
 windows of the validation split every `eval_every` steps.
 
+Scheduled sampling (`sampled_share` > 0): generation reads its own samples, teacher forcing
+only the recorded codes, and a model trained on the recording alone drifts once its context is
+its own (scripts/exposure_study.py: on the validation split, codes sampled with the recorded
+codes as context score fgd_beats 0.133, free-running generation 0.685). So a share of each
+window's previous-step inputs is replaced by codes the model samples itself (at the
+generator's per-level temperatures and top-k), in `sampled_passes` parallel passes without
+gradient (Duckworth et al. 2019: each pass samples from the inputs the previous one mixed), and
+the loss still asks for the recorded codes: the model learns to return from its own mistakes.
+The share rises linearly from 0 over the first `sampled_ramp` steps. `init` starts a new run
+from another checkpoint's weights (a fine-tune: step 0, fresh optimizer and schedule).
+
 Files next to OUT: OUT (latest, what a restart resumes), OUT.state.safetensors (optimizer),
 OUT.best.safetensors (lowest validation loss), OUT.log.jsonl, OUT.png; checkpoint and log at
 least every `checkpoint_minutes`.
@@ -28,6 +39,8 @@ from control.checkpoint_io import load_tensors, save_tensors
 from control.graceful import StopOnSignal
 from gesture.audio_features import FeatureNormalizer
 from gesture.models.motion_gpt import (
+    TEMPERATURE,
+    TOP_K,
     GPTConfig,
     GPTError,
     MotionGPT,
@@ -57,6 +70,10 @@ class GPTTrainConfig:
     seed: int = 0
     checkpoint_minutes: float = 5.0
     max_minutes: float = 0.0  # stop (and save) after this long; 0: run all steps
+    sampled_share: float = 0.0  # previous-step inputs replaced by own samples (module docstring)
+    sampled_ramp: int = 0  # steps over which that share rises from 0
+    sampled_passes: int = 2
+    init: str = ""  # start from this checkpoint's weights (a fine-tune), not from scratch
 
 
 @dataclass
@@ -213,20 +230,16 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
     best_path = out.with_suffix(".best.safetensors")
     step, best = 0, float("inf")
     if out.is_file():
-        model, norm, meta = load_gpt(out)
-        if meta.get("rvq_hash") != data.rvq_hash:
-            raise GPTError(f"{out} was trained against RVQ-VAE {meta.get('rvq_hash')}, this data "
-                           f"is tokenized by {data.rvq_hash}; use a new -o")  # fmt: skip
-        given = data_levels(data)
-        if given is not None and given != model.cfg.levels:
-            raise GPTError(f"{out} predicts {model.cfg.levels} levels but the data is tokenized "
-                           f"to {given}; pass its --levels or use a new -o")  # fmt: skip
+        model = _load_compatible(out, data, "use a new -o")
+        meta = load_gpt(out)[2]
         step, best = int(meta.get("step", 0)), float(meta.get("best_val", float("inf")))
-        data.audio_norm = norm
         _trim_log(log_path, step)
+    elif cfg.init:
+        model = _load_compatible(Path(cfg.init), data, "tokenize the data as it was")
     else:
         model = MotionGPT(model_cfg)
     model.train()
+    sampler = OwnSamples(model, cfg, np.random.default_rng(cfg.seed + 7 + step))
     opt = torch.optim.AdamW(_param_groups(model, cfg.weight_decay), lr=cfg.lr, betas=(0.9, 0.95))
     if step and state_path.is_file():
         _load_optimizer(opt, state_path)
@@ -248,6 +261,7 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
             for g in opt.param_groups:
                 g["lr"] = lr
             audio, prev, target = train.batch(cfg.batch)
+            prev = sampler.mix(audio, prev, target, step)
             loss, per_head = head_losses(model(audio, prev, target), target)
             opt.zero_grad()
             loss.backward()
@@ -280,6 +294,71 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
     stop.raise_if_requested()
     model.eval()
     return model
+
+
+def _load_compatible(path: Path, data: TokenData, fix: str) -> MotionGPT:
+    """A checkpoint's model, refused unless it speaks the data's tokenizer and levels; the
+    data takes the checkpoint's audio normalizer."""
+    model, norm, meta = load_gpt(path)
+    if meta.get("rvq_hash") != data.rvq_hash:
+        raise GPTError(f"{path} was trained against RVQ-VAE {meta.get('rvq_hash')}, this data "
+                       f"is tokenized by {data.rvq_hash}; {fix}")  # fmt: skip
+    given = data_levels(data)
+    if given is not None and given != model.cfg.levels:
+        raise GPTError(f"{path} predicts {model.cfg.levels} levels but the data is tokenized "
+                       f"to {given}; pass its --levels or {fix}")  # fmt: skip
+    data.audio_norm = norm
+    return model
+
+
+class OwnSamples:
+    """Scheduled sampling (module docstring): previous-step inputs partly replaced by the
+    model's own samples."""
+
+    def __init__(self, model: MotionGPT, cfg: GPTTrainConfig, rng: np.random.Generator):
+        self.model, self.cfg, self.rng = model, cfg, rng
+        levels = [lv for _, lv in model.cfg.chain]
+        temps = [TEMPERATURE[min(lv, len(TEMPERATURE) - 1)] for lv in levels]
+        self.temperature = torch.tensor(temps, dtype=torch.float32)[None, None, :, None]
+
+    def share(self, step: int) -> float:
+        ramp = self.cfg.sampled_ramp
+        return self.cfg.sampled_share * (min(1.0, step / ramp) if ramp > 0 else 1.0)
+
+    @torch.no_grad()
+    def sample(self, audio: torch.Tensor, prev: torch.Tensor, target: torch.Tensor
+               ) -> torch.Tensor:  # fmt: skip
+        """(B, T, K) codes drawn from the model's logits given these inputs."""
+        was = self.model.training
+        self.model.eval()
+        try:
+            logits = self.model(audio, prev, target.clamp(min=0)) / self.temperature
+        finally:
+            self.model.train(was)
+        # Among the top k by the Gumbel-max trick: 3 x faster than softmax and multinomial.
+        values, index = logits.topk(min(TOP_K, logits.shape[-1]), dim=-1)
+        gen = torch.Generator().manual_seed(int(self.rng.integers(2**31)))
+        u = torch.rand(values.shape, generator=gen).clamp_(1e-9, 1.0 - 1e-9)
+        choice = (values - torch.log(-torch.log(u))).argmax(-1, keepdim=True)
+        return index.gather(-1, choice)[..., 0]
+
+    def mix(self, audio: torch.Tensor, prev: torch.Tensor, target: torch.Tensor,
+            step: int) -> torch.Tensor:  # fmt: skip
+        """`prev` with a share of its steps (those that follow a step of the window) replaced
+        by the step before's own sample."""
+        share = self.share(step)
+        if share <= 0:
+            return prev
+        b, t, _ = prev.shape
+        pick = torch.from_numpy(self.rng.random((b, t)) < share)
+        pick[:, 0] = False  # the window's first input follows no step of the window
+        pick &= (prev >= 0).all(-1) & (target >= 0).all(-1)
+        mixed = prev
+        for _ in range(max(1, self.cfg.sampled_passes)):
+            drawn = self.sample(audio, mixed, target)
+            shifted = torch.cat([drawn[:, :1], drawn[:, :-1]], 1)  # step t reads sample t-1
+            mixed = torch.where(pick[..., None], shifted, prev)
+        return mixed
 
 
 @torch.no_grad()

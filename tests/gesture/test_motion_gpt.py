@@ -33,6 +33,7 @@ from gesture.models.motion_gpt import (
     GPTConfig,
     GPTError,
     MotionGPT,
+    load_gpt,
     pool_audio,
     save_gpt,
     tokenizer_hash,
@@ -320,6 +321,39 @@ def test_trainer_caches_tokens_resumes_and_plots(tmp_path, tok):
     data.rvq_hash = "another"
     with pytest.raises(GPTError, match="trained against RVQ-VAE"):
         train_gpt(data, out, {}, GPTTrainConfig(steps=40, batch=4))
+
+
+def test_scheduled_sampling_mixes_own_samples_into_the_inputs(tmp_path, tok):
+    from gesture.models.gpt_training import OwnSamples, WindowSampler
+
+    corpus = _tiny_corpus(tmp_path / "c")
+    data = tokenize_corpus(corpus, tok, TINY, None)
+    torch.manual_seed(0)
+    model = MotionGPT(TINY)
+    windows = WindowSampler(data.splits["train"], data.audio_norm, TINY.window, 0,
+                            lookahead=TINY.lookahead)
+    audio, prev, target = windows.batch(6)
+    cfg = GPTTrainConfig(sampled_share=1.0, sampled_ramp=10)
+    own = OwnSamples(model, cfg, np.random.default_rng(0))
+    assert own.share(0) == 0.0 and own.share(5) == 0.5 and own.share(20) == 1.0
+    assert own.mix(audio, prev, target, 0) is prev
+    mixed = own.mix(audio, prev, target, 20)
+    assert torch.equal(mixed[:, 0], prev[:, 0])  # the first input follows no step of the window
+    valid = (prev[:, 1:] >= 0).all(-1) & (target[:, 1:] >= 0).all(-1)
+    assert torch.equal(mixed[:, 1:][~valid], prev[:, 1:][~valid])  # padding stays padding
+    assert (mixed[:, 1:][valid] != prev[:, 1:][valid]).float().mean() > 0.5  # an untrained
+    assert int(mixed.max()) < TINY.codes and int(mixed[:, 1:][valid].min()) >= 0  # model's codes
+    # A fine-tune starts at step 0 from the weights it is given.
+    first = tmp_path / "first.safetensors"
+    train_gpt(data, first, {}, GPTTrainConfig(steps=4, batch=2, eval_every=2, warmup=1),
+              model_cfg=TINY)  # fmt: skip
+    tuned = tmp_path / "tuned.safetensors"
+    train_gpt(data, tuned, {}, GPTTrainConfig(steps=3, batch=2, eval_every=2, warmup=1, lr=0.0,
+                                              init=str(first), sampled_share=0.5))  # fmt: skip
+    meta = json.loads(tuned.with_suffix(".json").read_text())
+    assert meta["step"] == 3 and meta["train_config"]["init"] == str(first)
+    a, b = load_gpt(first)[0].state_dict(), load_gpt(tuned)[0].state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)  # lr 0: the init weights, unchanged
 
 
 # ----------------------------------------------------------------------------- metrics
