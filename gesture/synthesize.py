@@ -35,7 +35,7 @@ from gesture.audio_features import extract, word_prominence
 from gesture.fusion import FusionConfig, LatentFuser, Placement, place
 from gesture.library import GestureLibrary, load_library
 from gesture.models.arm_rest import ArmRest, RestConfig
-from gesture.models.motion_gpt import TEMPERATURE, TOP_K
+from gesture.models.motion_gpt import GUIDANCE, TEMPERATURE, TOP_K
 from gesture.models.rvq import DOWNSAMPLE, MotionTokenizer
 
 FPS = REFERENCE_FPS
@@ -78,6 +78,7 @@ class SynthesisConfig:
     waist_scale: float = 1.0  # scales the generated waist motion (beats only)
     temperature: float | tuple[float, ...] = TEMPERATURE  # Motion-GPT sampling (or per level)
     top_k: int = TOP_K
+    guidance: float = GUIDANCE  # classifier-free guidance on the audio (1: none)
     # rad/s, a slew limit on the reference: at 10, 4 of 30 synthesized turns toppled the
     # baseline (2 the policy); at 7, none of 30, but a 158 s monologue without punctuation
     # toppled the policy twice; at 5, none (scripts/long_turn.py, docs/experiments).
@@ -184,7 +185,8 @@ class TurnSynthesizer:
         self._onsets: list[float] = []
         self._codes = {"body": None, "arms": None}  # (levels, tokens) so far
         self._stream = (synth.beat_generator.stream(seed=seed, temperature=self.cfg.temperature,
-                                                    top_k=self.cfg.top_k)
+                                                    top_k=self.cfg.top_k,
+                                                    guidance=self.cfg.guidance)
                         if synth.beat_generator is not None else None)  # fmt: skip
         self.placements: list[Placement] = []
         self.events: list[GestureEvent] = []

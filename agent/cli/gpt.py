@@ -48,6 +48,8 @@ def train_gpt_cmd(
     sampled_ramp: int = typer.Option(0, help="Steps over which that share rises from 0."),
     sampled_passes: int = typer.Option(2, help="Sampling passes per step (each samples from "
                                        "the inputs the previous one mixed)."),
+    audio_dropout: float = typer.Option(0.0, help="Share of windows trained without their "
+                                        "audio (for classifier-free guidance)."),
 ) -> None:
     """Train the Motion-GPT (resumable; checkpoint, best, log and loss plot next to OUT)."""
     import torch
@@ -73,7 +75,8 @@ def train_gpt_cmd(
         raise UserError(f"--sampled-share must be within 0..1, got {sampled_share}")
     cfg = GPTTrainConfig(steps=steps, batch=batch, lr=lr, max_minutes=minutes,
                          sampled_share=sampled_share, sampled_ramp=sampled_ramp,
-                         sampled_passes=sampled_passes, init=str(init) if init else "")  # fmt: skip
+                         sampled_passes=sampled_passes, init=str(init) if init else "",
+                         audio_dropout=audio_dropout)  # fmt: skip
     with Progress(TextColumn("[bold]Motion-GPT"), BarColumn(), TextColumn("step {task.completed}"
                   "/{task.total}"), TextColumn("{task.fields[info]}"), TimeRemainingColumn(),
                   console=console) as bar:  # fmt: skip
@@ -190,6 +193,8 @@ def bench_gpt(
     temperature: str | None = typer.Option(None, help="Sampling temperature, or one per level "
                                            "(T0,T1,...; the last repeated); default: the "
                                            "synthesizer's."),
+    guidance: float | None = typer.Option(None, help="Classifier-free guidance on the audio "
+                                          "(1: none); default: the synthesizer's."),
 ) -> None:
     """Held-out FGD, Beat Consistency, Diversity, per-joint RMSE and speed of the Motion-GPT."""
     import torch
@@ -201,6 +206,7 @@ def bench_gpt(
 
     rest_config = SynthesisConfig().rest  # rendered as the synthesizer renders it
     temps = TEMPERATURE if temperature is None else _temperatures(temperature)
+    guide = SynthesisConfig().guidance if guidance is None else guidance
     torch.set_num_threads(1)
     if data is None:
         raise UserError("no corpus: pass --data DIR (made by `g1talk data bootstrap`) "
@@ -214,11 +220,12 @@ def bench_gpt(
         warnings.simplefilter("ignore")
         metrics = evaluate_over_seeds(gen, corpus, split,
                                       tuple(seed + 1000 * i for i in range(seeds)),
-                                      rest_config if rest else None, temps)
+                                      rest_config if rest else None, temps, guide)
         if corpus.kind == "bootstrap":
             metrics["fgd_resampled_gt"] = fgd_resampled_ground_truth(gen.tokenizer, corpus, split)
     metrics["checkpoint_step"] = gen.meta.get("step")
     metrics["temperature"] = temps
+    metrics["guidance"] = guide
     metrics["rest"] = asdict(rest_config) if rest and rest_config else None
     table = Table("joint", "RMSE (rad)", "paper Table 1", title="per-joint RMSE vs the paper")
     for name, v in metrics["rmse_per_joint"].items():

@@ -19,6 +19,10 @@ the loss still asks for the recorded codes: the model learns to return from its 
 The share rises linearly from 0 over the first `sampled_ramp` steps. `init` starts a new run
 from another checkpoint's weights (a fine-tune: step 0, fresh optimizer and schedule).
 
+Audio dropout (`audio_dropout` > 0): that share of the windows is trained with the null audio
+(all zeros), so the model also learns motion without its audio, which classifier-free guidance
+samples against (gesture.models.motion_gpt).
+
 Files next to OUT: OUT (latest, what a restart resumes), OUT.state.safetensors (optimizer),
 OUT.best.safetensors (lowest validation loss), OUT.log.jsonl, OUT.png; checkpoint and log at
 least every `checkpoint_minutes`.
@@ -74,6 +78,7 @@ class GPTTrainConfig:
     sampled_ramp: int = 0  # steps over which that share rises from 0
     sampled_passes: int = 2
     init: str = ""  # start from this checkpoint's weights (a fine-tune), not from scratch
+    audio_dropout: float = 0.0  # windows trained without their audio (classifier-free guidance)
 
 
 @dataclass
@@ -240,6 +245,7 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
         model = MotionGPT(model_cfg)
     model.train()
     sampler = OwnSamples(model, cfg, np.random.default_rng(cfg.seed + 7 + step))
+    batch_rng = np.random.default_rng(cfg.seed + 11 + step)
     opt = torch.optim.AdamW(_param_groups(model, cfg.weight_decay), lr=cfg.lr, betas=(0.9, 0.95))
     if step and state_path.is_file():
         _load_optimizer(opt, state_path)
@@ -262,6 +268,7 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
                 g["lr"] = lr
             audio, prev, target = train.batch(cfg.batch)
             prev = sampler.mix(audio, prev, target, step)
+            audio = drop_audio(audio, cfg.audio_dropout, batch_rng)
             loss, per_head = head_losses(model(audio, prev, target), target)
             opt.zero_grad()
             loss.backward()
@@ -294,6 +301,16 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
     stop.raise_if_requested()
     model.eval()
     return model
+
+
+def drop_audio(audio: torch.Tensor, share: float, rng: np.random.Generator) -> torch.Tensor:
+    """`audio` (B, T, A) with a `share` of its windows replaced by the null audio (all zeros:
+    the normalized features' mean), which the unconditional pass of classifier-free guidance
+    reads (gesture.models.motion_gpt)."""
+    if share <= 0:
+        return audio
+    keep = torch.from_numpy(rng.random(audio.shape[0]) >= share).to(audio.dtype)
+    return audio * keep[:, None, None]
 
 
 def _load_compatible(path: Path, data: TokenData, fix: str) -> MotionGPT:

@@ -67,7 +67,7 @@ from gesture.models.between_gestures import (
     frechet_distance,
     motion_beats,
 )
-from gesture.models.motion_gpt import TEMPERATURE
+from gesture.models.motion_gpt import GUIDANCE, TEMPERATURE
 from gesture.models.rvq import DOWNSAMPLE, PARTS, MotionTokenizer, motion_features
 
 DIVERSITY_WINDOW = 32  # token steps
@@ -146,8 +146,8 @@ def _tokenized(gen, motion):
 
 def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0,
                        rest: RestConfig | None = RestConfig(),
-                       temperature: float | tuple[float, ...] = TEMPERATURE
-                       ) -> dict:  # fmt: skip
+                       temperature: float | tuple[float, ...] = TEMPERATURE,
+                       guidance: float = GUIDANCE) -> dict:  # fmt: skip
     """All metrics of a BeatGenerator on one corpus split (see the module docstring); `rest`
     renders the arms at rest as the synthesizer does (gesture.models.arm_rest), None scores the
     decoded motion as it is."""
@@ -158,7 +158,7 @@ def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0,
         take = corpus.take(take_id)
         gt = take.motion
         w0, c0 = time.perf_counter(), time.process_time()
-        codes = gen.stream(seed + k, temperature).generate(take.audio)
+        codes = gen.stream(seed + k, temperature, guidance=guidance).generate(take.audio)
         out = tok.decode(codes, frames=gt.num_frames, start_pos=gt.root_pos[0],
                          start_quat=gt.root_quat[0])  # fmt: skip
         if rest is not None:
@@ -210,11 +210,12 @@ def evaluate_generator(gen, corpus, split: str = "test", seed: int = 0,
 
 def evaluate_over_seeds(gen, corpus, split: str = "test", seeds: tuple[int, ...] = (0,),
                         rest: RestConfig | None = RestConfig(),
-                        temperature: float | tuple[float, ...] = TEMPERATURE
-                       ) -> dict:  # fmt: skip
+                        temperature: float | tuple[float, ...] = TEMPERATURE,
+                        guidance: float = GUIDANCE) -> dict:  # fmt: skip
     """`evaluate_generator` with each sampling seed, averaged (RMSEs pooled over the runs);
     `fgd_per_seed` shows the spread, which one seed hides."""
-    runs = [evaluate_generator(gen, corpus, split, s, rest, temperature) for s in seeds]
+    runs = [evaluate_generator(gen, corpus, split, s, rest, temperature, guidance)
+            for s in seeds]  # fmt: skip
     if len(runs) == 1:
         return runs[0]
     out = dict(runs[0])

@@ -72,6 +72,8 @@ AUDIO_TOKEN_DIM = FEATURE_DIM + 2 * DOWNSAMPLE  # pooled features + per-frame on
 # (docs/experiments/2026-12-25-motion-gpt-on-the-voiced-corpus.md).
 TEMPERATURE = (0.9, 0.5)
 TOP_K = 50
+# Classifier-free guidance on the audio: 1 samples the model as it is (no second pass).
+GUIDANCE = 1.0
 
 
 class GPTError(UserError):
@@ -314,6 +316,8 @@ class GenState:
     values: np.ndarray
     prev: np.ndarray  # (K,) codes of the last step, -1 before the first
     rng: np.random.Generator
+    # Guided generation: the same codes read with the null audio (the unconditional pass).
+    unconditional: GenState | None = None
 
 
 class FastRunner:
@@ -466,19 +470,36 @@ class FastRunner:
 
     def generate(self, state: GenState, audio: np.ndarray,
                  temperature: float | Sequence[float] = TEMPERATURE,
-                 top_k: int = TOP_K) -> np.ndarray:  # fmt: skip
+                 top_k: int = TOP_K, guidance: float = GUIDANCE) -> np.ndarray:  # fmt: skip
         """Pooled, normalized audio (n, AUDIO_TOKEN_DIM) -> codes (n, K); continues `state`.
-        `temperature`: one for every level, or one per level (the last repeated)."""
+        `temperature`: one for every level, or one per level (the last repeated).
+        `guidance` w != 1: classifier-free guidance, every head's logits taken as
+        l_null + w (l_audio - l_null), l_null from a second pass over the same codes with the
+        null audio (the model must have been trained with audio dropout)."""
         emb = self.audio_embedding(audio)
         out = np.zeros((len(emb), self.k), np.int64)
         per_item = self.chain_temperatures(temperature)
+        guided = guidance != 1.0
+        if guided:
+            if state.unconditional is None:
+                state.unconditional = self.new_state(0)
+            null = self.audio_embedding(np.zeros((1, AUDIO_TOKEN_DIM), np.float32))[0]
         for t in range(len(emb)):
             u = self.head_inputs(self.hidden(state, self.step_input(emb[t], state.prev)))
+            if guided:
+                base = state.unconditional
+                un = self.head_inputs(self.hidden(base, self.step_input(null, state.prev)))
             draws = state.rng.random(self.k)
             for i in range(self.k):  # along the chain: each head sees the codes chosen before
-                code = sample_logits(self.head_logits(i, u), per_item[i], top_k, draws[i])
+                logits = self.head_logits(i, u)
+                if guided:
+                    plain = self.head_logits(i, un)
+                    logits = plain + guidance * (logits - plain)
+                code = sample_logits(logits, per_item[i], top_k, draws[i])
                 out[t, i] = code
                 self.choose(u, i, code)
+                if guided:
+                    self.choose(un, i, code)
             state.prev = out[t].copy()
         return out
 
@@ -566,8 +587,8 @@ class BeatGenerator:
         return self.model.cfg.levels
 
     def stream(self, seed: int = 0, temperature: float | Sequence[float] = TEMPERATURE,
-               top_k: int = TOP_K) -> BeatStream:  # fmt: skip
-        return BeatStream(self, seed, temperature, top_k)
+               top_k: int = TOP_K, guidance: float = GUIDANCE) -> BeatStream:  # fmt: skip
+        return BeatStream(self, seed, temperature, top_k, guidance)
 
     def audio_steps(self, audio_features: np.ndarray) -> np.ndarray:
         """Raw (T, 440) features -> pooled, normalized (ceil(T/4), AUDIO_TOKEN_DIM)."""
@@ -591,8 +612,9 @@ class BeatStream:
 
     def __init__(self, generator: BeatGenerator, seed: int = 0,
                  temperature: float | Sequence[float] = TEMPERATURE,
-                 top_k: int = TOP_K):  # fmt: skip
+                 top_k: int = TOP_K, guidance: float = GUIDANCE):  # fmt: skip
         self.generator = generator
+        self.guidance = float(guidance)
         self.temperature = temperature
         self.top_k = int(top_k)
         self._state = generator.runner.new_state(seed)
@@ -604,7 +626,7 @@ class BeatStream:
         steps = self.generator.audio_steps(audio_features)
         with one_blas_thread():
             flat = self.generator.runner.generate(self._state, steps, self.temperature,
-                                                  self.top_k)  # fmt: skip
+                                                  self.top_k, self.guidance)  # fmt: skip
         piece = split_parts(flat, self.generator.model.cfg)
         for p in PARTS:
             self.codes[p] = np.concatenate([self.codes[p], piece[p]], axis=1)

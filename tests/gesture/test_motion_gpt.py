@@ -263,6 +263,27 @@ def test_a_gpt_may_speak_the_coarse_levels_of_a_deeper_tokenizer(tmp_path, tok):
         frames=41).joint_pos)  # fmt: skip
 
 
+def test_classifier_free_guidance_mixes_the_null_audio_pass(generator):
+    runner = generator.runner
+    steps = generator.audio_steps(_audio(120, seed=4))  # longer than the window: it slides
+    plain = runner.generate(runner.new_state(5), steps)
+    assert np.array_equal(runner.generate(runner.new_state(5), steps, guidance=1.0), plain)
+    # w = 0 samples the null-audio pass alone: the codes of the same run on null audio.
+    null = runner.generate(runner.new_state(5), np.zeros_like(steps))
+    assert np.array_equal(runner.generate(runner.new_state(5), steps, guidance=0.0), null)
+    assert not np.array_equal(null, plain)
+    guided = runner.generate(runner.new_state(5), steps, guidance=3.0)
+    assert not np.array_equal(guided, plain)
+    # A stream in pieces keeps both passes' caches: split at a token step it gives the same
+    # codes as in one piece, up to the lookahead before the seam.
+    audio = _audio(120, seed=4)
+    stream = generator.stream(5, guidance=3.0)
+    first = stream.generate(audio[:60])
+    stream.generate(audio[60:])
+    assert np.array_equal(first["arms"][:, : 15 - LA],
+                          generator.stream(5, guidance=3.0).generate(audio)["arms"][:, : 15 - LA])
+
+
 # ----------------------------------------------------------------------------- trainer, corpus
 
 
@@ -343,6 +364,13 @@ def test_scheduled_sampling_mixes_own_samples_into_the_inputs(tmp_path, tok):
     assert torch.equal(mixed[:, 1:][~valid], prev[:, 1:][~valid])  # padding stays padding
     assert (mixed[:, 1:][valid] != prev[:, 1:][valid]).float().mean() > 0.5  # an untrained
     assert int(mixed.max()) < TINY.codes and int(mixed[:, 1:][valid].min()) >= 0  # model's codes
+    from gesture.models.gpt_training import drop_audio
+
+    rng = np.random.default_rng(0)
+    assert drop_audio(audio, 0.0, rng) is audio and not drop_audio(audio, 1.0, rng).any()
+    some = drop_audio(audio, 0.5, np.random.default_rng(1))
+    gone = ~some.flatten(1).any(1)
+    assert 0 < int(gone.sum()) < len(audio) and torch.equal(some[~gone], audio[~gone])
     # A fine-tune starts at step 0 from the weights it is given.
     first = tmp_path / "first.safetensors"
     train_gpt(data, first, {}, GPTTrainConfig(steps=4, batch=2, eval_every=2, warmup=1),
