@@ -588,6 +588,9 @@ class BeatGenerator:
 
     def stream(self, seed: int = 0, temperature: float | Sequence[float] = TEMPERATURE,
                top_k: int = TOP_K, guidance: float = GUIDANCE) -> BeatStream:  # fmt: skip
+        if guidance != 1.0 and not self.meta.get("train_config", {}).get("audio_dropout"):
+            raise GPTError("classifier-free guidance needs a Motion-GPT trained with audio "
+                           "dropout (`g1talk train gpt --audio-dropout 0.2`); this one was not")
         return BeatStream(self, seed, temperature, top_k, guidance)
 
     def audio_steps(self, audio_features: np.ndarray) -> np.ndarray:

@@ -264,6 +264,10 @@ def test_a_gpt_may_speak_the_coarse_levels_of_a_deeper_tokenizer(tmp_path, tok):
 
 
 def test_classifier_free_guidance_mixes_the_null_audio_pass(generator):
+    with pytest.raises(GPTError, match="trained with audio dropout"):
+        generator.stream(0, guidance=2.0)
+    generator = BeatGenerator(generator.model, generator.audio_norm, generator.tokenizer,
+                              {**generator.meta, "train_config": {"audio_dropout": 0.2}})
     runner = generator.runner
     steps = generator.audio_steps(_audio(120, seed=4))  # longer than the window: it slides
     plain = runner.generate(runner.new_state(5), steps)
