@@ -50,6 +50,10 @@ def train_gpt_cmd(
                                        "the inputs the previous one mixed)."),
     audio_dropout: float = typer.Option(0.0, help="Share of windows trained without their "
                                         "audio (for classifier-free guidance)."),
+    energy_tau: float = typer.Option(0.0, help="> 0: the model also reads the voice's loudness "
+                                     "averaged over about this many seconds."),
+    lookahead: int = typer.Option(3, min=0, help="Token steps (80 ms) of future audio a step "
+                                  "hears."),
 ) -> None:
     """Train the Motion-GPT (resumable; checkpoint, best, log and loss plot next to OUT)."""
     import torch
@@ -63,7 +67,7 @@ def train_gpt_cmd(
     tok, tok_meta = MotionTokenizer.load(rvq)
     if not 1 <= levels <= tok.cfg.levels:
         raise UserError(f"--levels must be 1..{tok.cfg.levels} (the tokenizer's), got {levels}")
-    model_cfg = GPTConfig(levels=levels)
+    model_cfg = GPTConfig(levels=levels, energy_tau_s=energy_tau, lookahead=lookahead)
     console.print(f"tokenizing {corpus} (cached in {cache}) ...")
     tokens = tokenize_corpus(corpus, tok, model_cfg, cache)
     train_steps = tokens.splits["train"].steps

@@ -48,6 +48,7 @@ from gesture.models.motion_gpt import (
     GPTConfig,
     GPTError,
     MotionGPT,
+    add_energy,
     join_parts,
     load_gpt,
     normalize_steps,
@@ -55,6 +56,7 @@ from gesture.models.motion_gpt import (
     pool_audio,
     save_gpt,
     tokenizer_hash,
+    with_energy,
 )
 from gesture.models.rvq import PARTS, MotionTokenizer
 
@@ -160,13 +162,17 @@ class WindowSampler:
     codes (B, T, K)."""
 
     def __init__(self, split: TokenSplit, norm: FeatureNormalizer, window: int, seed: int,
-                 start_share: float = 0.1, lookahead: int = 0):  # fmt: skip
+                 start_share: float = 0.1, lookahead: int = 0,
+                 energy_tau_s: float = 0.0):  # fmt: skip
         if not split.codes:
             raise GPTError("no training take has at least two token steps")
         self.codes = split.codes
         self.lookahead = lookahead
         # A take's end looks ahead into its last step repeated, as a stream piece's end does.
-        self.audio = [pad_future(normalize_steps(a, norm), lookahead) for a in split.audio]
+        steps = [normalize_steps(a, norm) for a in split.audio]
+        if energy_tau_s > 0:  # over the whole take, as a stream computes it from its start
+            steps = [add_energy(a, energy_tau_s) for a in steps]
+        self.audio = [pad_future(a, lookahead) for a in steps]
         self.window = min(window, max(len(c) for c in self.codes))
         self.start_share = start_share
         lengths = np.array([len(c) for c in self.codes], float)
@@ -241,6 +247,8 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
         _trim_log(log_path, step)
     elif cfg.init:
         model = _load_compatible(Path(cfg.init), data, "tokenize the data as it was")
+        if model_cfg.energy_tau_s > 0 and model.cfg.energy_tau_s != model_cfg.energy_tau_s:
+            model = with_energy(model, model_cfg.energy_tau_s)
     else:
         model = MotionGPT(model_cfg)
     model.train()
@@ -251,9 +259,10 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
         _load_optimizer(opt, state_path)
     la = model.cfg.lookahead
     train = WindowSampler(data.splits["train"], data.audio_norm, model.cfg.window,
-                          cfg.seed + step, cfg.start_share, la)  # fmt: skip
+                          cfg.seed + step, cfg.start_share, la, model.cfg.energy_tau_s)  # fmt: skip
     val_split = data.splits.get("validation")
-    val = (WindowSampler(val_split, data.audio_norm, model.cfg.window, 0, lookahead=la)
+    val = (WindowSampler(val_split, data.audio_norm, model.cfg.window, 0, lookahead=la,
+                         energy_tau_s=model.cfg.energy_tau_s)
            .fixed(cfg.val_windows) if val_split is not None and val_split.codes else None)  # fmt: skip
     meta = {"rvq_hash": data.rvq_hash, "rvq_step": tok_meta.get("step"),
             "data_hash": data.data_hash, "data": sources, "train_config": asdict(cfg),

@@ -96,12 +96,20 @@ class GPTConfig:
     levels: int = 6
     codes: int = 512
     dropout: float = 0.15
+    # > 0: one more audio column, the voice's loudness averaged over about this many seconds
+    # (`add_energy`), so the model hears how lively a speaker is, not only each step.
+    energy_tau_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not 1 <= self.keep < self.window:
             raise GPTError(f"keep ({self.keep}) must be between 1 and window-1 ({self.window - 1})")
         if self.width % self.heads:
             raise GPTError(f"width {self.width} is not a multiple of heads {self.heads}")
+
+    @property
+    def audio_dim(self) -> int:
+        """Audio columns per token step the network reads."""
+        return AUDIO_TOKEN_DIM + (1 if self.energy_tau_s > 0 else 0)
 
     @property
     def chain(self) -> list[tuple[str, int]]:
@@ -141,6 +149,21 @@ def normalize_steps(steps: np.ndarray, norm: FeatureNormalizer) -> np.ndarray:
     std = np.concatenate([norm.std, np.repeat(norm.std[on], DOWNSAMPLE),
                           np.repeat(norm.std[rms], DOWNSAMPLE)])  # fmt: skip
     return ((np.asarray(steps, np.float32) - mean) / std).astype(np.float32)
+
+
+def add_energy(steps: np.ndarray, tau_s: float, start: float = 0.0) -> np.ndarray:
+    """Normalized steps (n, AUDIO_TOKEN_DIM) with the energy column appended: the step's
+    normalized loudness (its pooled rms_db) averaged causally, exponentially with time
+    constant `tau_s`, from `start` before the first step (0: the corpus mean)."""
+    x = np.asarray(steps, np.float32)
+    loud = x[:, FEATURE_SLICES["rms_db"].start].astype(np.float64)
+    alpha = 1.0 - math.exp(-DOWNSAMPLE / 50.0 / tau_s)
+    energy = np.empty(len(x))
+    e = float(start)
+    for t, v in enumerate(loud):
+        e += alpha * (v - e)
+        energy[t] = e
+    return np.concatenate([x, energy[:, None].astype(np.float32)], axis=1)
 
 
 def pad_future(steps: np.ndarray, lookahead: int) -> np.ndarray:
@@ -208,7 +231,7 @@ class MotionGPT(nn.Module):
         super().__init__()
         self.cfg = cfg
         d, k = cfg.width, len(PARTS) * cfg.levels
-        self.audio_step = nn.Linear(AUDIO_TOKEN_DIM, cfg.audio_rank)
+        self.audio_step = nn.Linear(cfg.audio_dim, cfg.audio_rank)
         self.audio_in = nn.Sequential(nn.Linear((cfg.lookahead + 1) * cfg.audio_rank, d),
                                       nn.GELU(approximate="tanh"), nn.Linear(d, d))  # fmt: skip
         # One table per (part, level), stacked: code c of chain item i is row i * codes + c.
@@ -483,7 +506,7 @@ class FastRunner:
         if guided:
             if state.unconditional is None:
                 state.unconditional = self.new_state(0)
-            null = self.audio_embedding(np.zeros((1, AUDIO_TOKEN_DIM), np.float32))[0]
+            null = self.audio_embedding(np.zeros((1, self.cfg.audio_dim), np.float32))[0]
         for t in range(len(emb)):
             u = self.head_inputs(self.hidden(state, self.step_input(emb[t], state.prev)))
             if guided:
@@ -544,6 +567,20 @@ def save_gpt(model: MotionGPT, audio_norm: FeatureNormalizer, path: str | Path,
     return save_tensors(tensors, path, {"gpt_config": asdict(model.cfg), **meta})
 
 
+def with_energy(model: MotionGPT, tau_s: float) -> MotionGPT:
+    """The same network reading the energy column too, its weights zero: it generates exactly
+    as before until trained (a fine-tune's start)."""
+    from dataclasses import replace
+
+    out = MotionGPT(replace(model.cfg, energy_tau_s=tau_s))
+    state = dict(model.state_dict())
+    w = state["audio_step.weight"]
+    if w.shape[1] == AUDIO_TOKEN_DIM:
+        state["audio_step.weight"] = torch.cat([w, torch.zeros(w.shape[0], 1)], 1)
+    out.load_state_dict(state)
+    return out.train(model.training)
+
+
 def load_gpt(path: str | Path | None = None) -> tuple[MotionGPT, FeatureNormalizer, dict]:
     path = Path(path) if path else CHECKPOINT
     tensors, meta = load_tensors(path, GPTError, "Motion-GPT",
@@ -593,9 +630,12 @@ class BeatGenerator:
                            "dropout (`g1talk train gpt --audio-dropout 0.2`); this one was not")
         return BeatStream(self, seed, temperature, top_k, guidance)
 
-    def audio_steps(self, audio_features: np.ndarray) -> np.ndarray:
-        """Raw (T, 440) features -> pooled, normalized (ceil(T/4), AUDIO_TOKEN_DIM)."""
-        return normalize_steps(pool_audio(audio_features), self.audio_norm)
+    def audio_steps(self, audio_features: np.ndarray, energy: float = 0.0) -> np.ndarray:
+        """Raw (T, 440) features -> pooled, normalized (ceil(T/4), cfg.audio_dim); the energy
+        column (when the model has one) continues from `energy`."""
+        steps = normalize_steps(pool_audio(audio_features), self.audio_norm)
+        tau = self.model.cfg.energy_tau_s
+        return add_energy(steps, tau, energy) if tau > 0 else steps
 
 
 def check_tokenizer(cfg: GPTConfig, meta: dict, tok: MotionTokenizer, path: Path) -> None:
@@ -621,12 +661,15 @@ class BeatStream:
         self.temperature = temperature
         self.top_k = int(top_k)
         self._state = generator.runner.new_state(seed)
+        self._energy = 0.0  # the energy column's running average, carried across pieces
         self.codes: dict[str, np.ndarray] = {p: np.zeros((generator.levels, 0), np.int64)
                                              for p in PARTS}  # fmt: skip
 
     def generate(self, audio_features: np.ndarray) -> dict[str, np.ndarray]:
         """Codes {"body","arms"}: (levels, ceil(T/4)) for the next (T, 440) piece of audio."""
-        steps = self.generator.audio_steps(audio_features)
+        steps = self.generator.audio_steps(audio_features, self._energy)
+        if self.generator.model.cfg.energy_tau_s > 0 and len(steps):
+            self._energy = float(steps[-1, -1])
         with one_blas_thread():
             flat = self.generator.runner.generate(self._state, steps, self.temperature,
                                                   self.top_k, self.guidance)  # fmt: skip

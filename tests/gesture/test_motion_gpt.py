@@ -288,6 +288,31 @@ def test_classifier_free_guidance_mixes_the_null_audio_pass(generator):
                           generator.stream(5, guidance=3.0).generate(audio)["arms"][:, : 15 - LA])
 
 
+def test_energy_column_is_a_causal_loudness_average_carried_across_pieces(generator):
+    import math
+
+    from gesture.models.motion_gpt import add_energy, with_energy
+
+    steps = np.zeros((50, AUDIO_TOKEN_DIM), np.float32)
+    steps[:, FEATURE_SLICES["rms_db"].start] = 1.0
+    e = add_energy(steps, tau_s=0.8)[:, -1]
+    alpha = 1 - math.exp(-0.08 / 0.8)
+    assert e[0] == pytest.approx(alpha) and e[9] == pytest.approx(1 - (1 - alpha) ** 10)
+    assert np.all(np.diff(e) > 0)
+    # A network widened to read it generates exactly as before until trained.
+    wide = with_energy(generator.model, 4.0).eval()
+    assert wide.cfg.audio_dim == AUDIO_TOKEN_DIM + 1
+    g2 = BeatGenerator(wide, generator.audio_norm, generator.tokenizer, generator.meta)
+    audio = _audio(120, seed=6)
+    assert np.array_equal(g2.stream(3).generate(audio)["arms"],
+                          generator.stream(3).generate(audio)["arms"])
+    # In pieces, the column continues where the previous piece left it.
+    whole = g2.audio_steps(audio)
+    first = g2.audio_steps(audio[:60])
+    rest = g2.audio_steps(audio[60:], energy=float(first[-1, -1]))
+    assert np.allclose(np.concatenate([first, rest])[:, -1], whole[:, -1], atol=1e-6)
+
+
 # ----------------------------------------------------------------------------- trainer, corpus
 
 
