@@ -10,9 +10,9 @@ stages run on the session's threads, joined by queues:
 and the main thread consumes the motion queue: it appends each phrase's motion to the session's
 reference, logs words and gestures, and steps the robot through what is there. In real time a
 robot cannot wait: when the next phrase is late, the robot holds the pose the reference ends on,
-frame by frame, and the rest of the turn (motion, audio, words, gestures) comes that much later. `Turn.run` returns
-the `TurnResult` also when the turn is interrupted (Ctrl-C, a stage's error): what was said by
-then is kept and the recording gets its audio.
+frame by frame, and the rest of the turn (motion, audio, words, gestures) comes that much
+later. `Turn.run` returns the `TurnResult` also when the turn is interrupted (Ctrl-C, a stage's
+error): what was said by then is kept and the recording gets its audio.
 """
 
 from __future__ import annotations
