@@ -241,12 +241,11 @@ def train_gpt(data: TokenData, out: Path, tok_meta: dict, cfg: GPTTrainConfig = 
     best_path = out.with_suffix(".best.safetensors")
     step, best = 0, float("inf")
     if out.is_file():
-        model = _load_compatible(out, data, "use a new -o")
-        meta = load_gpt(out)[2]
+        model, meta = _load_compatible(out, data, "use a new -o")
         step, best = int(meta.get("step", 0)), float(meta.get("best_val", float("inf")))
         _trim_log(log_path, step)
     elif cfg.init:
-        model = _load_compatible(Path(cfg.init), data, "tokenize the data as it was")
+        model, _ = _load_compatible(Path(cfg.init), data, "tokenize the data as it was")
         if model_cfg.energy_tau_s > 0 and model.cfg.energy_tau_s != model_cfg.energy_tau_s:
             model = with_energy(model, model_cfg.energy_tau_s)
     else:
@@ -322,8 +321,8 @@ def drop_audio(audio: torch.Tensor, share: float, rng: np.random.Generator) -> t
     return audio * keep[:, None, None]
 
 
-def _load_compatible(path: Path, data: TokenData, fix: str) -> MotionGPT:
-    """A checkpoint's model, refused unless it speaks the data's tokenizer and levels; the
+def _load_compatible(path: Path, data: TokenData, fix: str) -> tuple[MotionGPT, dict]:
+    """A checkpoint's model and metadata, refused unless it speaks the data's tokenizer and levels; the
     data takes the checkpoint's audio normalizer."""
     model, norm, meta = load_gpt(path)
     if meta.get("rvq_hash") != data.rvq_hash:
@@ -334,7 +333,7 @@ def _load_compatible(path: Path, data: TokenData, fix: str) -> MotionGPT:
         raise GPTError(f"{path} predicts {model.cfg.levels} levels but the data is tokenized "
                        f"to {given}; pass its --levels or {fix}")  # fmt: skip
     data.audio_norm = norm
-    return model
+    return model, meta
 
 
 class OwnSamples:
