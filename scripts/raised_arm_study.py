@@ -6,7 +6,7 @@ correlation of the per-take shares with the recording's, the raised episodes' me
 and fgd_beats (rest rendered as bench gpt renders it).
 
     python scripts/raised_arm_study.py CORPUS [--split validation] [--gpt GPT.safetensors]
-        [--settings 0.9,0.5:1 0.9,0.5:2]     # TEMPERATURES:GUIDANCE, temperatures per level
+        [--settings 0.9,0.5:1 0.9,0.5:2] [--top-k 50]  # TEMPERATURES:GUIDANCE, per level
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import numpy as np
 from control.joints import JOINT_INDEX, home_pose
 from gesture.corpus.dataset import Corpus
 from gesture.models.arm_rest import ArmRest, RestConfig
+from gesture.models.motion_gpt import TOP_K
 
 sys.path.insert(0, str(Path(__file__).parent))
 from exposure_study import teacher_forced_codes  # noqa: E402  (sibling scripts)
@@ -49,6 +50,7 @@ def main() -> None:
     parser.add_argument("--gpt", default=None, help="Motion-GPT checkpoint (default: shipped)")
     parser.add_argument("--settings", nargs="*", default=["0.9,0.5:1"],
                         metavar="T0,T1:GUIDANCE")
+    parser.add_argument("--top-k", type=int, default=TOP_K)
     args = parser.parse_args()
     study = Study(Corpus(args.corpus), args.split, args.gpt)
     truth, length = raised(study, [t.motion.joint_pos for t in study.takes])
@@ -70,7 +72,7 @@ def main() -> None:
         temps, guidance = spec.split(":")
         temperature = tuple(float(x) for x in temps.split(","))
         line(f"T {temps}, w {guidance}", [
-            study.decode(study.gen.stream(k, temperature, guidance=float(guidance))
+            study.decode(study.gen.stream(k, temperature, args.top_k, float(guidance))
                          .generate(t.audio), t) for k, t in enumerate(study.takes)])  # fmt: skip
 
 
