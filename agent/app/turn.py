@@ -279,11 +279,11 @@ class Turn:
             label = "user" if self.role == "user" else "robot"
             session.log_event(self.t_turn, f"turn {result.index + 1} ({label}): {self.text}",
                               kind="turn")  # fmt: skip
-        shift = self.held / fps  # a late phrase plays later by the frames held for it
+        t_phrase = self.t_turn + self.held / fps  # a late phrase plays later by the frames held
         if chunk is not None:
-            self._log_phrase(chunk)
+            self._log_phrase(chunk, t_phrase)
         for ev in piece.events:
-            ts = self.t_turn + shift + ev.stroke
+            ts = t_phrase + ev.stroke
             result.gestures.append((ts, ev))
             session.log_event(ts, f"{ev.label} on '{ev.anchor_word}' (score {ev.score:.2f})",
                               kind="gesture")  # fmt: skip
@@ -301,16 +301,16 @@ class Turn:
             result.falls += session.step_to(session.reference.end, self.cb, hook)
         self.stats.busy["physics"] += time.perf_counter() - t0
 
-    def _log_phrase(self, chunk) -> None:
+    def _log_phrase(self, chunk, t_phrase: float) -> None:
+        """Words (at `t_phrase`, the turn's speech start plus the frames held) and audio."""
         session = self.session
         self.chunks.append(chunk)
         self.chunk_held.append(self.held)
         if self.cb.on_sentence is not None:
             self.cb.on_sentence(chunk.text)
-        t0 = self.t_turn + self.held / session.fps
         if session.recorder is not None:
             for w in chunk.words:
-                session.recorder.log_word(t0 + w.start, w.text)
+                session.recorder.log_word(t_phrase + w.start, w.text)
         if session.player is not None:
             self.audio_start[self.k0 + self.held + int(round(chunk.offset * session.fps))] = chunk
 
@@ -343,10 +343,8 @@ class Turn:
             result.speech_s = utterance.duration
             recorder = self.session.recorder
             if recorder is not None and self.t_turn is not None:
-                audio = utterance.audio
-                if any(self.chunk_held):
-                    audio = played_audio(chunks, self.chunk_held, utterance.sample_rate,
-                                         self.session.fps)  # fmt: skip
+                audio = played_audio(chunks, self.chunk_held, utterance.sample_rate,
+                                     self.session.fps)  # fmt: skip
                 recorder.log_audio(self.t_turn, audio, utterance.sample_rate)
         # Frames are sent every FLUSH_FRAMES and on close, not at each turn's end: a flush
         # costs ~45 ms however few frames it holds (two calls per body and joint), and short

@@ -117,7 +117,7 @@ def gesture_from_audio(
     from control.joints import home_pose
     from gesture.audio_features import extract_file
     from gesture.models.arm_rest import ArmRest
-    from gesture.models.motion_gpt import TEMPERATURE, TOP_K, BeatGenerator
+    from gesture.models.motion_gpt import BeatGenerator
     from gesture.models.rvq import MotionTokenizer
     from gesture.synthesize import SynthesisConfig
 
@@ -128,12 +128,12 @@ def gesture_from_audio(
     gen = BeatGenerator.load(gpt, tok)
     feats = extract_file(wav)
     t0 = time.perf_counter()
-    codes = gen.stream(seed, TEMPERATURE if temperature is None else temperature,
-                       TOP_K if top_k is None else top_k).generate(feats.features)
+    defaults = SynthesisConfig()  # sampled and rendered as the synthesizer does it
+    codes = gen.stream(seed, defaults.temperature if temperature is None else temperature,
+                       defaults.top_k if top_k is None else top_k).generate(feats.features)
     motion = gen.tokenizer.decode(codes, frames=feats.num_frames)
-    rest_config = SynthesisConfig().rest  # rendered as the synthesizer renders it
-    if rest and rest_config is not None:
-        motion.joint_pos = ArmRest(home_pose(), rest_config, seed).apply(motion.joint_pos)
+    if rest and defaults.rest is not None:
+        motion.joint_pos = ArmRest(home_pose(), defaults.rest, seed).apply(motion.joint_pos)
     wall = time.perf_counter() - t0
     motion.source = f"motion-gpt:{wav.name}"
     motion.save(out)
@@ -204,13 +204,14 @@ def bench_gpt(
     import torch
 
     from gesture.models.metrics import evaluate_over_seeds, fgd_resampled_ground_truth
-    from gesture.models.motion_gpt import TEMPERATURE, BeatGenerator
+    from gesture.models.motion_gpt import BeatGenerator
     from gesture.models.rvq import MotionTokenizer
     from gesture.synthesize import SynthesisConfig
 
-    rest_config = SynthesisConfig().rest  # rendered as the synthesizer renders it
-    temps = TEMPERATURE if temperature is None else _temperatures(temperature)
-    guide = SynthesisConfig().guidance if guidance is None else guidance
+    defaults = SynthesisConfig()  # sampled and rendered as the synthesizer does it
+    rest_config = defaults.rest
+    temps = defaults.temperature if temperature is None else _temperatures(temperature)
+    guide = defaults.guidance if guidance is None else guidance
     torch.set_num_threads(1)
     if data is None:
         raise UserError("no corpus: pass --data DIR (made by `g1talk data bootstrap`) "

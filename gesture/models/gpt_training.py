@@ -49,6 +49,7 @@ from gesture.models.motion_gpt import (
     GPTError,
     MotionGPT,
     add_energy,
+    chain_temperatures,
     join_parts,
     load_gpt,
     normalize_steps,
@@ -322,8 +323,8 @@ def drop_audio(audio: torch.Tensor, share: float, rng: np.random.Generator) -> t
 
 
 def _load_compatible(path: Path, data: TokenData, fix: str) -> tuple[MotionGPT, dict]:
-    """A checkpoint's model and metadata, refused unless it speaks the data's tokenizer and levels; the
-    data takes the checkpoint's audio normalizer."""
+    """A checkpoint's model and metadata, refused unless it speaks the data's tokenizer and
+    levels; the data takes the checkpoint's audio normalizer."""
     model, norm, meta = load_gpt(path)
     if meta.get("rvq_hash") != data.rvq_hash:
         raise GPTError(f"{path} was trained against RVQ-VAE {meta.get('rvq_hash')}, this data "
@@ -342,8 +343,7 @@ class OwnSamples:
 
     def __init__(self, model: MotionGPT, cfg: GPTTrainConfig, rng: np.random.Generator):
         self.model, self.cfg, self.rng = model, cfg, rng
-        levels = [lv for _, lv in model.cfg.chain]
-        temps = [TEMPERATURE[min(lv, len(TEMPERATURE) - 1)] for lv in levels]
+        temps = chain_temperatures(model.cfg, TEMPERATURE)
         self.temperature = torch.tensor(temps, dtype=torch.float32)[None, None, :, None]
 
     def share(self, step: int) -> float:

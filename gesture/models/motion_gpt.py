@@ -50,7 +50,7 @@ import contextlib
 import hashlib
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -60,7 +60,7 @@ from torch import nn
 
 from control.checkpoint_io import load_tensors, save_tensors
 from control.errors import UserError
-from gesture.audio_features import FEATURE_DIM, FEATURE_SLICES, FeatureNormalizer
+from gesture.audio_features import FEATURE_DIM, FEATURE_SLICES, FPS, FeatureNormalizer
 from gesture.models.rvq import DOWNSAMPLE, PARTS, MotionTokenizer
 
 CHECKPOINT = Path(__file__).parent / "checkpoints" / "motion_gpt.safetensors"
@@ -155,14 +155,13 @@ def add_energy(steps: np.ndarray, tau_s: float, start: float = 0.0) -> np.ndarra
     """Normalized steps (n, AUDIO_TOKEN_DIM) with the energy column appended: the step's
     normalized loudness (its pooled rms_db) averaged causally, exponentially with time
     constant `tau_s`, from `start` before the first step (0: the corpus mean)."""
+    from scipy.signal import lfilter
+
     x = np.asarray(steps, np.float32)
     loud = x[:, FEATURE_SLICES["rms_db"].start].astype(np.float64)
-    alpha = 1.0 - math.exp(-DOWNSAMPLE / 50.0 / tau_s)
-    energy = np.empty(len(x))
-    e = float(start)
-    for t, v in enumerate(loud):
-        e += alpha * (v - e)
-        energy[t] = e
+    alpha = 1.0 - math.exp(-DOWNSAMPLE / FPS / tau_s)
+    # e_t = e_(t-1) + alpha (x_t - e_(t-1)), from e_(-1) = start
+    energy, _ = lfilter([alpha], [1.0, alpha - 1.0], loud, zi=[(1.0 - alpha) * float(start)])
     return np.concatenate([x, energy[:, None].astype(np.float32)], axis=1)
 
 
@@ -394,6 +393,8 @@ class FastRunner:
         self.k = k
         self.dh = self.cfg.width // self.cfg.heads
         self.offsets = np.arange(self.k) * self.cfg.codes
+        # What the null audio (all-zero normalized features) embeds to: guidance's second pass.
+        self.null_audio = self.audio_embedding(np.zeros((1, self.cfg.audio_dim), np.float32))[0]
 
     def new_state(self, seed: int) -> GenState:
         c = self.cfg
@@ -475,13 +476,8 @@ class FastRunner:
         return h @ self.head_w1 + self.head_b1
 
     def chain_temperatures(self, temperature: float | Sequence[float]) -> list[float]:
-        """The sampling temperature of each chain item, from one or one per level."""
-        if np.ndim(temperature) == 0:
-            return [float(temperature)] * self.k
-        per_level = [float(x) for x in temperature]
-        if not per_level:
-            raise GPTError("need at least one temperature")
-        return [per_level[min(level, len(per_level) - 1)] for _, level in self.cfg.chain]
+        """The sampling temperature of each chain item (module function `chain_temperatures`)."""
+        return chain_temperatures(self.cfg, temperature)
 
     def head_logits(self, i: int, u: np.ndarray) -> np.ndarray:
         sl, w2, b2 = self.head_out[i]
@@ -494,7 +490,7 @@ class FastRunner:
     def generate(self, state: GenState, audio: np.ndarray,
                  temperature: float | Sequence[float] = TEMPERATURE,
                  top_k: int = TOP_K, guidance: float = GUIDANCE) -> np.ndarray:  # fmt: skip
-        """Pooled, normalized audio (n, AUDIO_TOKEN_DIM) -> codes (n, K); continues `state`.
+        """Pooled, normalized audio (n, cfg.audio_dim) -> codes (n, K); continues `state`.
         `temperature`: one for every level, or one per level (the last repeated).
         `guidance` w != 1: classifier-free guidance, every head's logits taken as
         l_null + w (l_audio - l_null), l_null from a second pass over the same codes with the
@@ -503,15 +499,14 @@ class FastRunner:
         out = np.zeros((len(emb), self.k), np.int64)
         per_item = self.chain_temperatures(temperature)
         guided = guidance != 1.0
-        if guided:
-            if state.unconditional is None:
-                state.unconditional = self.new_state(0)
-            null = self.audio_embedding(np.zeros((1, self.cfg.audio_dim), np.float32))[0]
+        if guided and state.unconditional is None:
+            state.unconditional = self.new_state(0)
         for t in range(len(emb)):
             u = self.head_inputs(self.hidden(state, self.step_input(emb[t], state.prev)))
             if guided:
                 base = state.unconditional
-                un = self.head_inputs(self.hidden(base, self.step_input(null, state.prev)))
+                un = self.head_inputs(self.hidden(base, self.step_input(self.null_audio,
+                                                                        state.prev)))
             draws = state.rng.random(self.k)
             for i in range(self.k):  # along the chain: each head sees the codes chosen before
                 logits = self.head_logits(i, u)
@@ -525,6 +520,17 @@ class FastRunner:
                     self.choose(un, i, code)
             state.prev = out[t].copy()
         return out
+
+
+def chain_temperatures(cfg: GPTConfig, temperature: float | Sequence[float]) -> list[float]:
+    """The sampling temperature of each chain item, from one or one per level (the last
+    repeated)."""
+    if np.ndim(temperature) == 0:
+        return [float(temperature)] * len(cfg.chain)
+    per_level = [float(x) for x in temperature]
+    if not per_level:
+        raise GPTError("need at least one temperature")
+    return [per_level[min(level, len(per_level) - 1)] for _, level in cfg.chain]
 
 
 def sample_logits(logits: np.ndarray, temperature: float, top_k: int, draw: float) -> int:
@@ -570,8 +576,6 @@ def save_gpt(model: MotionGPT, audio_norm: FeatureNormalizer, path: str | Path,
 def with_energy(model: MotionGPT, tau_s: float) -> MotionGPT:
     """The same network reading the energy column too, its weights zero: it generates exactly
     as before until trained (a fine-tune's start)."""
-    from dataclasses import replace
-
     out = MotionGPT(replace(model.cfg, energy_tau_s=tau_s))
     state = dict(model.state_dict())
     w = state["audio_step.weight"]
